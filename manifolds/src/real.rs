@@ -1,0 +1,269 @@
+//! The scalar bound shared by every type in this crate, and the series that keep the
+//! trigonometric coefficients of the Lie-group formulas exact near zero.
+
+use nalgebra::RealField;
+
+/// The scalar type of every manifold in sextant.
+///
+/// It is implemented for `f64`, `f32` and for every dual number of `num-dual` (they implement
+/// nalgebra's [`RealField`]), so one generic function serves evaluation and automatic
+/// differentiation alike. Generic user code writes the bound as
+///
+/// ```
+/// use sextant_manifolds::{Real, Se2, LieGroup};
+/// fn relative<T: Real>(a: &Se2<T>, b: &Se2<T>) -> Se2<T> {
+///     a.inverse().compose(b)
+/// }
+/// # let a = Se2::new(1.0, 2.0, 0.3_f64);
+/// # assert!((relative(&a, &a).angle()).abs() < 1e-15);
+/// ```
+///
+/// Comparisons (`<`, `>`) on dual numbers compare their real parts, which is what the
+/// small-angle branches below rely on.
+pub trait Real: RealField + Copy + Send + Sync + 'static {}
+
+impl<T: RealField + Copy + Send + Sync + 'static> Real for T {}
+
+/// Lifts an `f64` constant into the scalar type `T` (a dual number gets zero derivative).
+#[inline(always)]
+pub fn lit<T: Real>(x: f64) -> T {
+    nalgebra::convert(x)
+}
+
+/// The real part of a scalar as `f64` (drops the derivative part of a dual number).
+#[inline(always)]
+pub fn real_part<T: Real>(x: T) -> f64 {
+    nalgebra::convert_unchecked(x)
+}
+
+/// Below this squared angle the coefficients are evaluated by their Taylor series. It is large
+/// enough that `(θ − sin θ)/θ³`-type expressions never lose more than a few digits to
+/// cancellation in the closed form, and the series carry enough terms (truncation below
+/// 1e-17 relative at θ = 0.1) to be exact to rounding within it.
+const SERIES_THETA2: f64 = 1e-2;
+
+/// Evaluates `Σ c_k x^k` by Horner's rule.
+#[inline(always)]
+fn horner<T: Real>(x: T, coeffs: &[f64]) -> T {
+    let mut acc = T::zero();
+    for &c in coeffs.iter().rev() {
+        acc = acc * x + lit::<T>(c);
+    }
+    acc
+}
+
+/// The coefficients of the closed forms of Exp and its Jacobians on SO(3), SE(2) and SE(3), as
+/// functions of θ² so that they stay differentiable at θ = 0 (where √ is not).
+///
+/// With θ the rotation angle (Barfoot 2017, §7.1; Solà et al. 2018, App. A-B):
+/// - `a = sin θ / θ`
+/// - `b = (1 − cos θ) / θ²`
+/// - `c = (θ − sin θ) / θ³`
+/// - `d = (1 − (θ/2) cot(θ/2)) / θ²`, the φ^² coefficient of the inverse right Jacobian.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct RotationCoeffs<T> {
+    pub a: T,
+    pub b: T,
+    pub c: T,
+    theta2: T,
+}
+
+impl<T: Real> RotationCoeffs<T> {
+    /// Coefficients for the squared angle `theta2`.
+    #[inline]
+    pub fn new(theta2: T) -> Self {
+        if theta2 < lit(SERIES_THETA2) {
+            // a = Σ (−θ²)^k/(2k+1)!, b = Σ (−θ²)^k/(2k+2)!, c = Σ (−θ²)^k/(2k+3)!
+            let a = horner(
+                theta2,
+                &[1.0, -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362_880.0],
+            );
+            let b = horner(
+                theta2,
+                &[
+                    0.5,
+                    -1.0 / 24.0,
+                    1.0 / 720.0,
+                    -1.0 / 40_320.0,
+                    1.0 / 3_628_800.0,
+                ],
+            );
+            let c = horner(
+                theta2,
+                &[
+                    1.0 / 6.0,
+                    -1.0 / 120.0,
+                    1.0 / 5040.0,
+                    -1.0 / 362_880.0,
+                    1.0 / 39_916_800.0,
+                ],
+            );
+            Self { a, b, c, theta2 }
+        } else {
+            let theta = theta2.sqrt();
+            let s = theta.sin();
+            let a = s / theta;
+            // 1 − cos θ = 2 sin²(θ/2), free of the cancellation of the direct form.
+            let half = theta * lit::<T>(0.5);
+            let sh = half.sin() / half;
+            let b = sh * sh * lit::<T>(0.5);
+            let c = (theta - s) / (theta2 * theta);
+            Self { a, b, c, theta2 }
+        }
+    }
+
+    /// `d = (1 − (θ/2) cot(θ/2)) / θ²`; finite on [0, 2π), equal to 1/π² at θ = π.
+    #[inline]
+    pub fn d(&self) -> T {
+        if self.theta2 < lit(SERIES_THETA2) {
+            horner(
+                self.theta2,
+                &[1.0 / 12.0, 1.0 / 720.0, 1.0 / 30_240.0, 1.0 / 1_209_600.0],
+            )
+        } else {
+            let half = self.theta2.sqrt() * lit(0.5);
+            let (s, co) = half.sin_cos();
+            (T::one() - half * co / s) / self.theta2
+        }
+    }
+
+    /// The two coefficients of Barfoot's Q matrix (SE(3) Jacobians) beyond `c`:
+    /// `(θ² + 2cos θ − 2)/(2θ⁴) = (1/2 − b)/θ²` and
+    /// `(2θ − 3 sin θ + θ cos θ)/(2θ⁵) = (3c − b)/(2θ²)`.
+    #[inline]
+    pub fn q_coeffs(&self) -> (T, T) {
+        // The closed forms cancel to ~1e-11 near θ = 0.1, so the series (ten terms,
+        // truncation below 1e-25 at θ = 1) covers θ < 1, where the closed forms are exact.
+        if self.theta2 < T::one() {
+            // Σ (−θ²)^k/(2k+4)! and Σ (k+1)(−θ²)^k/(2k+5)!
+            let c2 = horner(
+                self.theta2,
+                &[
+                    1.0 / 24.0,
+                    -1.0 / 720.0,
+                    1.0 / 40320.0,
+                    -1.0 / 3628800.0,
+                    1.0 / 479001600.0,
+                    -1.0 / 87178291200.0,
+                    1.0 / 20922789888000.0,
+                    -1.0 / 6402373705728000.0,
+                    1.0 / 2432902008176640000.0,
+                    -1.0 / 1124000727777607680000.0,
+                ],
+            );
+            let c3 = horner(
+                self.theta2,
+                &[
+                    1.0 / 120.0,
+                    -2.0 / 5040.0,
+                    3.0 / 362880.0,
+                    -4.0 / 39916800.0,
+                    5.0 / 6227020800.0,
+                    -6.0 / 1307674368000.0,
+                    7.0 / 355687428096000.0,
+                    -8.0 / 121645100408832000.0,
+                    9.0 / 51090942171709440000.0,
+                    -10.0 / 25852016738884976640000.0,
+                ],
+            );
+            (c2, c3)
+        } else {
+            let c2 = (lit::<T>(0.5) - self.b) / self.theta2;
+            let c3 = (lit::<T>(3.0) * self.c - self.b) / (lit::<T>(2.0) * self.theta2);
+            (c2, c3)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Σ_k sign^k x^k / (m + n k)! style reference series, summed to 20 terms in f64.
+    fn series(theta2: f64, term: impl Fn(u32) -> f64) -> f64 {
+        (0..20).map(|k| term(k) * theta2.powi(k as i32)).sum()
+    }
+
+    fn fact(n: u32) -> f64 {
+        (1..=n).map(f64::from).product()
+    }
+
+    /// The coefficients agree with 20-term series (accurate to rounding below θ = 1) on both
+    /// sides of the switch, and with the closed forms far from zero.
+    #[test]
+    fn coefficients_match_references() {
+        let sgn = |k: u32| if k.is_multiple_of(2) { 1.0 } else { -1.0 };
+        for theta in [1e-3_f64, 0.0999, 0.1001, 0.3, 0.6, 0.999, 1.001] {
+            let t2 = theta * theta;
+            let k = RotationCoeffs::new(t2);
+            let a = series(t2, |k| sgn(k) / fact(2 * k + 1));
+            let b = series(t2, |k| sgn(k) / fact(2 * k + 2));
+            let c = series(t2, |k| sgn(k) / fact(2 * k + 3));
+            let c2 = series(t2, |k| sgn(k) / fact(2 * k + 4));
+            let c3 = series(t2, |k| sgn(k) * f64::from(k + 1) / fact(2 * k + 5));
+            let (q2, q3) = k.q_coeffs();
+            // d = (1 − x cot x)/θ², x = θ/2: 1 − x cot x = Σ 2^{2n} |B_{2n}| x^{2n}/(2n)!
+            let bern = [
+                1.0 / 6.0,
+                1.0 / 30.0,
+                1.0 / 42.0,
+                1.0 / 30.0,
+                5.0 / 66.0,
+                691.0 / 2730.0,
+                7.0 / 6.0,
+            ];
+            let x2 = t2 / 4.0;
+            let closed_d = (1.0 - (theta / 2.0) / (theta / 2.0).tan()) / t2;
+            let series_d: f64 = bern
+                .iter()
+                .enumerate()
+                .map(|(i, bn)| {
+                    let n = i as i32 + 1;
+                    4f64.powi(n) * bn * x2.powi(n) / fact(2 * n as u32)
+                })
+                .sum::<f64>()
+                / t2;
+            let d = if theta < 0.5 { series_d } else { closed_d };
+            for (x, y, name) in [
+                (k.a, a, "a"),
+                (k.b, b, "b"),
+                (k.c, c, "c"),
+                (k.d(), d, "d"),
+                (q2, c2, "c2"),
+                (q3, c3, "c3"),
+            ] {
+                assert!(
+                    (x - y).abs() < 1e-12 * y.abs(),
+                    "θ={theta} {name}: {x} vs {y}"
+                );
+            }
+        }
+        for theta in [1.0_f64, 2.0, 3.0] {
+            let k = RotationCoeffs::new(theta * theta);
+            let (s, c) = theta.sin_cos();
+            let d = 1.0 / (theta * theta) - (1.0 + c) / (2.0 * theta * s);
+            let c2 = (theta * theta + 2.0 * c - 2.0) / (2.0 * theta.powi(4));
+            let c3 = (2.0 * theta - 3.0 * s + theta * c) / (2.0 * theta.powi(5));
+            let (q2, q3) = k.q_coeffs();
+            let refs = [
+                (k.a, s / theta),
+                (k.b, (1.0 - c) / (theta * theta)),
+                (k.c, (theta - s) / theta.powi(3)),
+                (k.d(), d),
+                (q2, c2),
+                (q3, c3),
+            ];
+            for (x, y) in refs {
+                assert!((x - y).abs() < 1e-13 * y.abs(), "θ={theta}: {x} vs {y}");
+            }
+        }
+    }
+
+    #[test]
+    fn coefficients_at_zero() {
+        let k = RotationCoeffs::new(0.0_f64);
+        assert_eq!((k.a, k.b, k.c), (1.0, 0.5, 1.0 / 6.0));
+        assert_eq!(k.d(), 1.0 / 12.0);
+        assert_eq!(k.q_coeffs(), (1.0 / 24.0, 1.0 / 120.0));
+    }
+}

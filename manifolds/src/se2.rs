@@ -1,0 +1,223 @@
+//! SE(2), planar rigid motions.
+
+use nalgebra::{Isometry2, Matrix2, Matrix2x3, Matrix3, Translation2, Vector2, Vector3};
+
+use crate::lie::LieGroup;
+use crate::manifold::{Manifold, cast_scalar};
+use crate::real::{Real, RotationCoeffs, lit};
+use crate::so2::{So2, rotate_perp};
+
+/// A planar rigid motion x = (R, t): p ↦ R p + t.
+///
+/// Tangent ordering: τ = (ρ_x, ρ_y, θ), translation first, then rotation (as the seed survey's
+/// ξ = (s, θ) and Solà et al. 2018, App. C). Exp(τ) = (Exp(θ), V(θ) ρ) with
+/// V(θ) = [[sin θ/θ, −(1−cos θ)/θ], [(1−cos θ)/θ, sin θ/θ]] (Solà eq. 156).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Se2<T: Real = f64> {
+    rotation: So2<T>,
+    translation: Vector2<T>,
+}
+
+impl<T: Real> Se2<T> {
+    /// The pose at (x, y) with heading θ, the form of g2o's `VERTEX_SE2` and `EDGE_SE2`.
+    #[inline]
+    pub fn new(x: T, y: T, theta: T) -> Self {
+        Self {
+            rotation: So2::from_angle(theta),
+            translation: Vector2::new(x, y),
+        }
+    }
+
+    /// The motion with the given rotation and translation.
+    #[inline]
+    pub fn from_parts(rotation: So2<T>, translation: Vector2<T>) -> Self {
+        Self {
+            rotation,
+            translation,
+        }
+    }
+
+    /// The rotation R.
+    #[inline]
+    pub fn rotation(&self) -> &So2<T> {
+        &self.rotation
+    }
+
+    /// The translation t.
+    #[inline]
+    pub fn translation(&self) -> &Vector2<T> {
+        &self.translation
+    }
+
+    /// The heading θ ∈ (−π, π].
+    #[inline]
+    pub fn angle(&self) -> T {
+        self.rotation.angle()
+    }
+
+    /// (x, y, θ), as g2o writes a pose.
+    #[inline]
+    pub fn to_xyt(&self) -> [T; 3] {
+        [self.translation.x, self.translation.y, self.angle()]
+    }
+
+    /// The 3×3 homogeneous matrix [[R, t], [0, 1]].
+    pub fn matrix(&self) -> Matrix3<T> {
+        let r = self.rotation.matrix();
+        let t = self.translation;
+        Matrix3::new(
+            r.m11,
+            r.m12,
+            t.x,
+            r.m21,
+            r.m22,
+            t.y,
+            T::zero(),
+            T::zero(),
+            T::one(),
+        )
+    }
+}
+
+/// The 2×2 translation block A of J_r: A = a I − θ b 1^, whose determinant is 2b.
+#[inline]
+fn jr_block<T: Real>(theta: T, k: &RotationCoeffs<T>) -> Matrix2<T> {
+    let tb = theta * k.b;
+    Matrix2::new(k.a, tb, -tb, k.a)
+}
+
+impl<T: Real> Manifold for Se2<T> {
+    type Scalar = T;
+    type Tangent = Vector3<T>;
+    type Alias<U: Real> = Se2<U>;
+    const DIM: Option<usize> = Some(3);
+
+    fn dim(&self) -> usize {
+        3
+    }
+    fn plus(&self, delta: &Vector3<T>) -> Self {
+        self.compose(&Self::exp(delta)).renormalised()
+    }
+    fn minus(&self, other: &Self) -> Vector3<T> {
+        other.inverse().compose(self).log()
+    }
+    fn cast<U: Real>(&self) -> Se2<U> {
+        Se2 {
+            rotation: self.rotation.cast(),
+            translation: self.translation.map(cast_scalar),
+        }
+    }
+}
+
+impl<T: Real> LieGroup for Se2<T> {
+    type Jacobian = Matrix3<T>;
+    type Point = Vector2<T>;
+    type ActionJacobian = Matrix2x3<T>;
+    type PointJacobian = Matrix2<T>;
+    type Algebra = Matrix3<T>;
+
+    fn identity() -> Self {
+        Self {
+            rotation: So2::identity(),
+            translation: Vector2::zeros(),
+        }
+    }
+    #[inline]
+    fn compose(&self, o: &Self) -> Self {
+        Self {
+            rotation: self.rotation.compose(&o.rotation),
+            translation: self.translation + self.rotation.rotate(&o.translation),
+        }
+    }
+    #[inline]
+    fn inverse(&self) -> Self {
+        Self {
+            rotation: self.rotation.inverse(),
+            translation: -self.rotation.inverse_rotate(&self.translation),
+        }
+    }
+    fn exp(tau: &Vector3<T>) -> Self {
+        let theta = tau.z;
+        let k = RotationCoeffs::new(theta * theta);
+        let tb = theta * k.b;
+        Self {
+            rotation: So2::from_angle(theta),
+            translation: Vector2::new(k.a * tau.x - tb * tau.y, tb * tau.x + k.a * tau.y),
+        }
+    }
+    fn log(&self) -> Vector3<T> {
+        let theta = self.angle();
+        let k = RotationCoeffs::new(theta * theta);
+        // V⁻¹ = (a I + θ b 1^)ᵀ / (2b): a/(2b) = (θ/2) cot(θ/2), θb/(2b) = θ/2.
+        let diag = k.a / (k.b + k.b);
+        let half = theta * lit(0.5);
+        let t = &self.translation;
+        Vector3::new(diag * t.x + half * t.y, -half * t.x + diag * t.y, theta)
+    }
+    fn hat(tau: &Vector3<T>) -> Matrix3<T> {
+        let z = T::zero();
+        Matrix3::new(z, -tau.z, tau.x, tau.z, z, tau.y, z, z, z)
+    }
+    fn vee(m: &Matrix3<T>) -> Vector3<T> {
+        Vector3::new(m.m13, m.m23, m.m21)
+    }
+    fn adjoint(&self) -> Matrix3<T> {
+        let r = self.rotation.matrix();
+        let t = self.translation;
+        let z = T::zero();
+        Matrix3::new(r.m11, r.m12, t.y, r.m21, r.m22, -t.x, z, z, T::one())
+    }
+    fn act(&self, p: &Vector2<T>) -> Vector2<T> {
+        self.rotation.rotate(p) + self.translation
+    }
+    fn act_with_jacobians(&self, p: &Vector2<T>) -> (Vector2<T>, Matrix2x3<T>, Matrix2<T>) {
+        let r = self.rotation.matrix();
+        let d = rotate_perp(&self.rotation, p);
+        let j = Matrix2x3::new(r.m11, r.m12, d.x, r.m21, r.m22, d.y);
+        (self.act(p), j, r)
+    }
+    /// Solà eq. (163).
+    fn right_jacobian(tau: &Vector3<T>) -> Matrix3<T> {
+        let theta = tau.z;
+        let k = RotationCoeffs::new(theta * theta);
+        let a = jr_block(theta, &k);
+        let tc = theta * k.c;
+        let v = Vector2::new(tau.x * tc - tau.y * k.b, tau.x * k.b + tau.y * tc);
+        let z = T::zero();
+        Matrix3::new(a.m11, a.m12, v.x, a.m21, a.m22, v.y, z, z, T::one())
+    }
+    /// The inverse of the block-triangular J_r = [[A, v], [0, 1]]: [[A⁻¹, −A⁻¹v], [0, 1]].
+    fn right_jacobian_inverse(tau: &Vector3<T>) -> Matrix3<T> {
+        let theta = tau.z;
+        let k = RotationCoeffs::new(theta * theta);
+        let inv_det = (k.b + k.b).recip();
+        let tb = theta * k.b;
+        let ai = Matrix2::new(k.a, -tb, tb, k.a) * inv_det;
+        let tc = theta * k.c;
+        let v = Vector2::new(tau.x * tc - tau.y * k.b, tau.x * k.b + tau.y * tc);
+        let w = -(ai * v);
+        let z = T::zero();
+        Matrix3::new(ai.m11, ai.m12, w.x, ai.m21, ai.m22, w.y, z, z, T::one())
+    }
+    fn renormalised(self) -> Self {
+        Self {
+            rotation: self.rotation.renormalised(),
+            translation: self.translation,
+        }
+    }
+}
+
+impl<T: Real> From<Isometry2<T>> for Se2<T> {
+    fn from(iso: Isometry2<T>) -> Self {
+        Self {
+            rotation: iso.rotation.into(),
+            translation: iso.translation.vector,
+        }
+    }
+}
+
+impl<T: Real> From<Se2<T>> for Isometry2<T> {
+    fn from(x: Se2<T>) -> Self {
+        Isometry2::from_parts(Translation2::from(x.translation), x.rotation.into())
+    }
+}
