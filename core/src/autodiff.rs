@@ -1,0 +1,202 @@
+//! Residuals written once, generically over the scalar, and differentiated by forward-mode
+//! dual numbers (`num-dual`).
+
+use core::marker::PhantomData;
+
+use nalgebra::{SMatrix, SVector};
+use num_dual::DualSVec64;
+use sextant_manifolds::{Manifold, Real, TangentVector};
+
+use crate::error::Error;
+use crate::factor::{Factor, short_type_name};
+use crate::key::Key;
+use crate::values::{Variable, downcast};
+
+/// The dual number the Jacobian of a residual over `N` tangent coordinates is taken with.
+pub type Dual<const N: usize> = DualSVec64<N>;
+
+/// A tuple of variable types, `(A,)` to `(A, B, C, D, E, F)`, each a [`Manifold`] over `f64`.
+pub trait VarTuple: Clone + Send + Sync + 'static {
+    /// The same tuple over the scalar `T`.
+    type Alias<T: Real>;
+    /// How many variables.
+    const LEN: usize;
+    /// The variables, downcast from trait objects (an error names a wrong type).
+    fn fetch(keys: &[Key], vars: &[&dyn Variable]) -> Result<Self, Error>;
+    /// The sum of the tangent dimensions.
+    fn total_dim(&self) -> usize;
+    /// The tuple over `T` (no derivative parts).
+    fn lift<T: Real>(&self) -> Self::Alias<T>;
+    /// Each variable xᵢ ⊕ δᵢ over dual numbers, δᵢ the slice of `delta` for its coordinates.
+    fn perturb<const N: usize>(&self, delta: &SVector<Dual<N>, N>) -> Self::Alias<Dual<N>>;
+}
+
+macro_rules! var_tuple {
+    ($len:literal; $($T:ident $i:tt),+) => {
+        impl<$($T: Manifold<Scalar = f64>),+> VarTuple for ($($T,)+) {
+            type Alias<U: Real> = ($($T::Alias<U>,)+);
+            const LEN: usize = $len;
+            fn fetch(keys: &[Key], vars: &[&dyn Variable]) -> Result<Self, Error> {
+                Ok(($(downcast::<$T>(keys[$i], vars[$i])?.clone(),)+))
+            }
+            fn total_dim(&self) -> usize {
+                0 $(+ self.$i.dim())+
+            }
+            fn lift<U: Real>(&self) -> Self::Alias<U> {
+                ($(self.$i.cast::<U>(),)+)
+            }
+            fn perturb<const N: usize>(&self, delta: &SVector<Dual<N>, N>) -> Self::Alias<Dual<N>> {
+                let d = delta.as_slice();
+                let dims = [$(self.$i.dim()),+];
+                let mut starts = [0usize; $len + 1];
+                for k in 0..$len {
+                    starts[k + 1] = starts[k] + dims[k];
+                }
+                ($({
+                    let step = <<$T::Alias<Dual<N>> as Manifold>::Tangent as TangentVector<Dual<N>>>::from_slice(&d[starts[$i]..starts[$i + 1]]);
+                    self.$i.cast::<Dual<N>>().plus(&step)
+                },)+)
+            }
+        }
+    };
+}
+
+var_tuple!(1; A 0);
+var_tuple!(2; A 0, B 1);
+var_tuple!(3; A 0, B 1, C 2);
+var_tuple!(4; A 0, B 1, C 2, D 3);
+var_tuple!(5; A 0, B 1, C 2, D 3, E 4);
+var_tuple!(6; A 0, B 1, C 2, D 3, E 4, F 5);
+
+/// A residual of dimension `OUT` over the variables `Vars`, whose tangent dimensions add up to
+/// `IN`, written once for any scalar.
+///
+/// ```
+/// use nalgebra::{SVector, Vector2};
+/// use sextant_core::{AutoDiff, Residual, symbols::{L, X}};
+/// use sextant_manifolds::{LieGroup, Real, Se2};
+///
+/// /// The position of landmark l seen from pose x, against a measurement.
+/// struct Seen { z: Vector2<f64> }
+///
+/// impl Residual<5, 2> for Seen {
+///     type Vars = (Se2, Vector2<f64>);
+///     fn residual<T: Real>(&self, (x, l): (Se2<T>, Vector2<T>)) -> SVector<T, 2> {
+///         x.inverse().act(&l) - self.z.map(sextant_manifolds::lit)
+///     }
+/// }
+/// let factor = AutoDiff::new([X(0), L(0)], Seen { z: Vector2::new(1.0, 2.0) });
+/// ```
+///
+/// The residual is differentiated with [`Dual<IN>`] numbers, every variable perturbed at once
+/// through ⊕, which costs about 2.5-3× an analytic Jacobian (see the crate's benchmarks). For
+/// speed-critical factors provide [`analytic`](Residual::analytic).
+pub trait Residual<const IN: usize, const OUT: usize>: Send + Sync + 'static {
+    /// The variable types, in key order.
+    type Vars: VarTuple;
+    /// The residual at `vars`, for any scalar.
+    fn residual<T: Real>(&self, vars: <Self::Vars as VarTuple>::Alias<T>) -> SVector<T, OUT>;
+    /// The residual and its Jacobian (∂r(x ⊕ δ)/∂δ at δ = 0) by hand, or `None` (the default)
+    /// to use dual numbers.
+    fn analytic(&self, vars: &Self::Vars) -> Option<(SVector<f64, OUT>, SMatrix<f64, OUT, IN>)> {
+        let _ = vars;
+        None
+    }
+}
+
+/// A [`Residual`] bound to its keys: a [`Factor`] whose Jacobian comes from
+/// [`Residual::analytic`] or, failing that, from dual numbers.
+pub struct AutoDiff<R, const IN: usize, const OUT: usize> {
+    keys: Vec<Key>,
+    residual: R,
+    _dims: PhantomData<([(); IN], [(); OUT])>,
+}
+
+impl<R: Residual<IN, OUT>, const IN: usize, const OUT: usize> AutoDiff<R, IN, OUT> {
+    /// The factor `residual` on the variables `keys` (one per element of `R::Vars`).
+    ///
+    /// # Panics
+    /// When the number of keys differs from the number of variable types.
+    pub fn new(keys: impl Into<Vec<Key>>, residual: R) -> Self {
+        let keys = keys.into();
+        assert_eq!(
+            keys.len(),
+            R::Vars::LEN,
+            "AutoDiff::new: {} keys for {} variables",
+            keys.len(),
+            R::Vars::LEN
+        );
+        Self {
+            keys,
+            residual,
+            _dims: PhantomData,
+        }
+    }
+
+    /// The wrapped residual.
+    pub fn inner(&self) -> &R {
+        &self.residual
+    }
+
+    /// The residual and Jacobian by dual numbers, ignoring any analytic Jacobian (for checks
+    /// and benchmarks).
+    pub fn dual_jacobian(&self, vars: &R::Vars) -> (SVector<f64, OUT>, SMatrix<f64, OUT, IN>) {
+        let mut seed: SVector<Dual<IN>, IN> = SVector::from_element(Dual::<IN>::from_re(0.0));
+        for (i, s) in seed.iter_mut().enumerate() {
+            s.eps = num_dual::Derivative::derivative_generic(nalgebra::Const::<IN>, nalgebra::U1, i);
+        }
+        let out = self.residual.residual(vars.perturb(&seed));
+        let mut r = SVector::<f64, OUT>::zeros();
+        let mut j = SMatrix::<f64, OUT, IN>::zeros();
+        for (row, v) in out.iter().enumerate() {
+            r[row] = v.re;
+            if let Some(eps) = v.eps.0.as_ref() {
+                for col in 0..IN {
+                    j[(row, col)] = eps[col];
+                }
+            }
+        }
+        (r, j)
+    }
+}
+
+impl<R: Residual<IN, OUT>, const IN: usize, const OUT: usize> Factor for AutoDiff<R, IN, OUT> {
+    fn keys(&self) -> &[Key] {
+        &self.keys
+    }
+    fn residual_dim(&self) -> usize {
+        OUT
+    }
+    fn evaluate(
+        &self,
+        vars: &[&dyn Variable],
+        residual: &mut [f64],
+        jacobian: Option<&mut [f64]>,
+    ) -> Result<(), Error> {
+        let x = R::Vars::fetch(&self.keys, vars)?;
+        let Some(jacobian) = jacobian else {
+            let r = self.residual.residual::<f64>(x.lift());
+            residual.copy_from_slice(r.as_slice());
+            return Ok(());
+        };
+        let found = x.total_dim();
+        if found != IN {
+            return Err(Error::FactorDimension {
+                factor: self.name(),
+                keys: self.keys.clone(),
+                expected: IN,
+                found,
+            });
+        }
+        let (r, j) = match self.residual.analytic(&x) {
+            Some(rj) => rj,
+            None => self.dual_jacobian(&x),
+        };
+        residual.copy_from_slice(r.as_slice());
+        jacobian.copy_from_slice(j.as_slice());
+        Ok(())
+    }
+    fn name(&self) -> String {
+        short_type_name(core::any::type_name::<R>())
+    }
+}

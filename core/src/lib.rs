@@ -1,0 +1,53 @@
+//! # sextant-core
+//!
+//! The domain-agnostic engine of sextant: nonlinear least squares on manifolds,
+//!
+//! minimise ½ Σᵢ ρᵢ(‖Rᵢ rᵢ(x)‖²) over x = (x₁, …, xₙ), each xⱼ on a [`Manifold`],
+//!
+//! with residuals rᵢ written once and differentiated by dual numbers, noise models Rᵢ (the
+//! square-root information), robust kernels ρᵢ, sparse linear solvers and three optimisers.
+//!
+//! | item | what |
+//! | --- | --- |
+//! | [`Key`], [`symbols`] | names of variables: `X(3)`, `L(7)` |
+//! | [`Values`], [`Variable`] | a heterogeneous container of variables of any manifold |
+//! | [`Residual`], [`AutoDiff`] | a generic residual and its dual-number Jacobian |
+//! | [`Factor`] | the object-safe residual-with-Jacobian the problem stores |
+//! | [`NoiseModel`] | Gaussian noise: unit, isotropic, diagonal, full |
+//! | [`RobustKernel`], [`RobustMode`] | the robust-loss hook (kernels are in `sextant-robust`) |
+//! | [`Problem`] | variables, factors, constants; components and gauge checks |
+//! | [`GaussNewton`], [`LevenbergMarquardt`], [`Dogleg`] | the optimisers, [`Options`], [`Summary`] |
+//! | [`linear`] | [`LinearSolver`](linear::LinearSolver) and the sparse and dense solvers |
+//! | [`Marginals`] | marginal covariances from the factorisation |
+//! | [`check_jacobians`], [`NumericDiff`] | Jacobian debugging aids |
+//!
+//! [`Manifold`]: sextant_manifolds::Manifold
+
+mod autodiff;
+mod error;
+mod factor;
+mod key;
+pub mod linear;
+mod linearize;
+mod marginals;
+mod noise;
+mod numeric;
+mod optimizer;
+mod problem;
+mod robust;
+mod values;
+
+pub use autodiff::{AutoDiff, Dual, Residual, VarTuple};
+pub use error::Error;
+pub use factor::Factor;
+pub use key::{Key, symbols};
+pub use marginals::Marginals;
+pub use noise::{NoiseError, NoiseModel};
+pub use numeric::{JacobianCheck, check_jacobians, numeric_jacobian, NumericDiff};
+pub use optimizer::{
+    Dogleg, GaussNewton, IterationRecord, LevenbergMarquardt, Observer, Options, Summary,
+    Termination,
+};
+pub use problem::{FactorId, GaugeWarning, Problem};
+pub use robust::{RobustKernel, RobustMode};
+pub use values::{Values, Variable};

@@ -1,0 +1,137 @@
+//! Linear solvers for the normal equations (H + D) x = b of one optimiser iteration.
+//!
+//! The problem assembles the lower triangle of the Gauss-Newton Hessian H = JᵀJ (whitened,
+//! robustified) into a [`SparseSystem`] whose pattern stays fixed while the problem's structure
+//! does; solvers analyse the pattern once in [`LinearSolver::analyze`] and refactorise the values
+//! in every [`LinearSolver::solve`]. A solver that works on the Jacobian itself (QR) asks for it
+//! with [`LinearSolver::needs_jacobian`] and receives a [`JacobianSystem`] too.
+
+mod cholesky;
+mod dense;
+mod ldlt;
+mod pcg;
+mod qr;
+
+pub use cholesky::{Ordering, SparseCholesky};
+pub use dense::DenseCholesky;
+pub use ldlt::SparseLdlt;
+pub use pcg::ConjugateGradient;
+pub use qr::SparseQr;
+
+/// The lower triangle (diagonal included) of a symmetric n × n matrix in compressed sparse
+/// column form, partitioned into variable blocks.
+///
+/// Every diagonal entry is present in the pattern, even when its value is zero, so damping can
+/// be added. Row indices within a column are sorted.
+#[derive(Clone, Debug, Default)]
+pub struct SparseSystem {
+    /// The dimension n.
+    pub n: usize,
+    /// Column pointers (length n + 1).
+    pub col_ptr: Vec<usize>,
+    /// Row indices of the stored entries, sorted within each column, all ≥ the column.
+    pub row_idx: Vec<usize>,
+    /// The values of the stored entries.
+    pub values: Vec<f64>,
+    /// `diag[j]` is the index in `values` of entry (j, j).
+    pub diag: Vec<usize>,
+    /// Offsets of the variable blocks: block k spans `block_offsets[k]..block_offsets[k + 1]`.
+    pub block_offsets: Vec<usize>,
+}
+
+impl SparseSystem {
+    /// y = A x for the symmetric matrix whose lower triangle this is.
+    pub fn mul_vec(&self, x: &[f64], y: &mut [f64]) {
+        y.iter_mut().for_each(|v| *v = 0.0);
+        for j in 0..self.n {
+            for p in self.col_ptr[j]..self.col_ptr[j + 1] {
+                let i = self.row_idx[p];
+                let v = self.values[p];
+                y[i] += v * x[j];
+                if i != j {
+                    y[j] += v * x[i];
+                }
+            }
+        }
+    }
+}
+
+/// The whitened Jacobian J (m × n, compressed sparse column) and residual r of the current
+/// linearisation, for solvers that factorise J instead of JᵀJ.
+#[derive(Clone, Debug, Default)]
+pub struct JacobianSystem {
+    /// Rows m.
+    pub m: usize,
+    /// Columns n.
+    pub n: usize,
+    /// Column pointers (length n + 1).
+    pub col_ptr: Vec<usize>,
+    /// Row indices, sorted within each column.
+    pub row_idx: Vec<usize>,
+    /// Values.
+    pub values: Vec<f64>,
+    /// The whitened residual r (length m).
+    pub residual: Vec<f64>,
+}
+
+/// Why a linear solve failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LinearSolverError {
+    /// The matrix is not positive definite; `column` is the first failing pivot, in the
+    /// original (unpermuted) numbering.
+    #[error("the system matrix is not positive definite (pivot of column {column} failed)")]
+    NotPositiveDefinite {
+        /// The column whose pivot failed, in the original order.
+        column: usize,
+    },
+    /// The matrix is singular (a zero pivot in an LDLᵀ factorisation).
+    #[error("the system matrix is singular (zero pivot at column {column})")]
+    Singular {
+        /// The column of the zero pivot, in the original order.
+        column: usize,
+    },
+    /// An iterative solver stopped before reaching its tolerance.
+    #[error("conjugate gradients did not converge: relative residual {residual:e} after {iterations} iterations")]
+    NotConverged {
+        /// Iterations taken.
+        iterations: usize,
+        /// ‖b − A x‖ / ‖b‖ at the end.
+        residual: f64,
+    },
+    /// The solver needs the Jacobian but none was given, or the pattern is malformed.
+    #[error("invalid linear system: {0}")]
+    Invalid(String),
+}
+
+/// A solver for (H + diag(d)) x = b, where H is a [`SparseSystem`].
+///
+/// [`analyze`](LinearSolver::analyze) is called whenever the pattern changes (and before the
+/// first solve); [`solve`](LinearSolver::solve) many times with new values and damping on the
+/// same pattern. Implement it to plug in your own solver.
+pub trait LinearSolver: Send {
+    /// A short name for logs and summaries.
+    fn name(&self) -> &'static str;
+    /// Whether [`solve`](LinearSolver::solve) needs the [`JacobianSystem`].
+    fn needs_jacobian(&self) -> bool {
+        false
+    }
+    /// Analyses the sparsity pattern (ordering, symbolic factorisation).
+    fn analyze(
+        &mut self,
+        h: &SparseSystem,
+        j: Option<&JacobianSystem>,
+    ) -> Result<(), LinearSolverError>;
+    /// Solves (H + diag(damping)) x = rhs into `x`.
+    ///
+    /// A solver that [needs the Jacobian](LinearSolver::needs_jacobian) may instead return the
+    /// minimiser of ‖[J; diag(√damping)] x + [r; 0]‖², which is the same x for the right-hand
+    /// side −Jᵀr that the optimisers pass.
+    fn solve(
+        &mut self,
+        h: &SparseSystem,
+        j: Option<&JacobianSystem>,
+        damping: &[f64],
+        rhs: &[f64],
+        x: &mut [f64],
+    ) -> Result<(), LinearSolverError>;
+}

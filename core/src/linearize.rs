@@ -1,0 +1,418 @@
+//! The sparsity structure of a problem and its linearisation: per-factor residuals and
+//! Jacobians computed in parallel, then scattered serially (hence deterministically, whatever
+//! the number of threads) into the lower-triangular Hessian H = JᵀJ and the gradient g = Jᵀr,
+//! whose pattern is built once per structure.
+
+use std::collections::HashMap;
+
+use rayon::prelude::*;
+
+use crate::error::Error;
+use crate::factor::Factor;
+use crate::key::Key;
+use crate::linear::{JacobianSystem, SparseSystem};
+use crate::problem::{Entry, Problem};
+use crate::robust::{RobustMode, robustify};
+use crate::values::{Values, Variable};
+
+/// One (row block, column block) product JᵢᵀJⱼ that a factor adds to H.
+#[derive(Clone, Debug)]
+struct Pair {
+    row_slot: usize,
+    col_slot: usize,
+    diagonal: bool,
+    /// For off-diagonal blocks: rows of earlier off-diagonal blocks in the column block.
+    base: usize,
+}
+
+/// Where a factor's pieces live.
+#[derive(Clone, Debug)]
+struct Layout {
+    id: usize,
+    vars: Vec<usize>,
+    blocks: Vec<Option<usize>>,
+    cols: Vec<usize>,
+    m: usize,
+    r_off: usize,
+    j_off: usize,
+    pairs: Vec<Pair>,
+    /// Per slot: the row offset of this factor inside the columns of its block in J.
+    jac_base: Vec<usize>,
+}
+
+/// The result of a linearisation or an evaluation.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct Evaluation {
+    /// ½ Σ ρ(sᵢ).
+    pub cost: f64,
+    /// Σ sᵢ, the unrobustified χ² of the whitened residuals.
+    pub chi2: f64,
+}
+
+/// The free variables, the factor layouts and the buffers of one sparsity structure.
+pub(crate) struct Structure {
+    /// Storage positions (in `Values`) of the free variables, by block.
+    pub free: Vec<usize>,
+    /// Keys of the free variables, by block.
+    pub keys: Vec<Key>,
+    layouts: Vec<Layout>,
+    pub h: SparseSystem,
+    pub gradient: Vec<f64>,
+    r_buf: Vec<f64>,
+    j_buf: Vec<f64>,
+    pub jacobian: Option<JacobianSystem>,
+    /// Free variables that no factor touches: they are left where they are.
+    pub unobserved: Vec<Key>,
+}
+
+impl Structure {
+    /// Builds the structure of `problem`, with the Jacobian pattern when `with_jacobian`.
+    pub fn new(problem: &Problem, with_jacobian: bool) -> Result<Self, Error> {
+        let values = &problem.values;
+        let mut block_of: Vec<Option<usize>> = vec![None; values.len()];
+        let mut free = Vec::new();
+        let mut observed = vec![false; values.len()];
+        let mut layouts = Vec::new();
+        let (mut r_off, mut j_off) = (0, 0);
+        for (id, entry) in problem.factors.iter().enumerate() {
+            let Some(entry) = entry else { continue };
+            let keys = entry.factor.keys();
+            let mut vars = Vec::with_capacity(keys.len());
+            let mut cols = vec![0];
+            for &key in keys {
+                let pos = values.position(key).ok_or(Error::MissingKey(key))?;
+                observed[pos] = true;
+                vars.push(pos);
+                cols.push(cols[cols.len() - 1] + values.at(pos).tangent_dim());
+            }
+            let m = entry.factor.residual_dim();
+            let n = cols[cols.len() - 1];
+            layouts.push(Layout {
+                id,
+                blocks: vec![None; vars.len()],
+                jac_base: vec![0; vars.len()],
+                vars,
+                cols,
+                m,
+                r_off,
+                j_off,
+                pairs: Vec::new(),
+            });
+            r_off += m;
+            j_off += m * n;
+        }
+        let mut unobserved = Vec::new();
+        for (pos, key) in values.keys().iter().enumerate() {
+            if problem.constant.contains(key) {
+                continue;
+            }
+            if observed[pos] {
+                block_of[pos] = Some(free.len());
+                free.push(pos);
+            } else {
+                unobserved.push(*key);
+            }
+        }
+        let dims: Vec<usize> = free.iter().map(|&p| values.at(p).tangent_dim()).collect();
+        let mut offsets = vec![0];
+        for d in &dims {
+            offsets.push(offsets[offsets.len() - 1] + d);
+        }
+        let n = offsets[offsets.len() - 1];
+
+        // Off-diagonal row blocks of each column block (lower triangle: row > column).
+        let mut rows_of: Vec<Vec<usize>> = vec![Vec::new(); free.len()];
+        for l in &mut layouts {
+            for (s, &pos) in l.vars.iter().enumerate() {
+                l.blocks[s] = block_of[pos];
+            }
+            let bl: Vec<usize> = l.blocks.iter().flatten().copied().collect();
+            for &a in &bl {
+                for &b in &bl {
+                    if a > b {
+                        rows_of[b].push(a);
+                    }
+                }
+            }
+        }
+        let mut base_of: HashMap<(usize, usize), usize> = HashMap::new();
+        for (col, rows) in rows_of.iter_mut().enumerate() {
+            rows.sort_unstable();
+            rows.dedup();
+            let mut cum = 0;
+            for &row in rows.iter() {
+                base_of.insert((row, col), cum);
+                cum += dims[row];
+            }
+        }
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::new();
+        col_ptr.push(0);
+        for (b, rows) in rows_of.iter().enumerate() {
+            for k in 0..dims[b] {
+                row_idx.extend(offsets[b] + k..offsets[b + 1]);
+                for &r in rows {
+                    row_idx.extend(offsets[r]..offsets[r + 1]);
+                }
+                col_ptr.push(row_idx.len());
+            }
+        }
+        let diag = col_ptr[..n].to_vec();
+        for l in &mut layouts {
+            for a in 0..l.vars.len() {
+                for b in 0..l.vars.len() {
+                    let (Some(ba), Some(bb)) = (l.blocks[a], l.blocks[b]) else {
+                        continue;
+                    };
+                    if ba < bb {
+                        continue;
+                    }
+                    let diagonal = ba == bb;
+                    let base = if diagonal { 0 } else { base_of[&(ba, bb)] };
+                    l.pairs.push(Pair {
+                        row_slot: a,
+                        col_slot: b,
+                        diagonal,
+                        base,
+                    });
+                }
+            }
+        }
+        let nnz = row_idx.len();
+        let h = SparseSystem {
+            n,
+            col_ptr,
+            row_idx,
+            values: vec![0.0; nnz],
+            diag,
+            block_offsets: offsets,
+        };
+        let mut s = Structure {
+            keys: free.iter().map(|&p| values.keys()[p]).collect(),
+            free,
+            layouts,
+            h,
+            gradient: vec![0.0; n],
+            r_buf: vec![0.0; r_off],
+            j_buf: vec![0.0; j_off],
+            jacobian: None,
+            unobserved,
+        };
+        if with_jacobian {
+            s.build_jacobian_pattern();
+        }
+        Ok(s)
+    }
+
+    /// The number of residual rows.
+    pub fn num_residuals(&self) -> usize {
+        self.r_buf.len()
+    }
+
+    /// The key of the variable owning scalar column `col`.
+    pub fn key_of_column(&self, col: usize) -> Option<Key> {
+        let offs = &self.h.block_offsets;
+        let b = offs.partition_point(|&o| o <= col).checked_sub(1)?;
+        self.keys.get(b).copied()
+    }
+
+    fn build_jacobian_pattern(&mut self) {
+        let offs = &self.h.block_offsets;
+        let nb = self.free.len();
+        let mut rows_in_block = vec![0usize; nb];
+        for l in &mut self.layouts {
+            for (s, b) in l.blocks.iter().enumerate() {
+                if let Some(b) = *b {
+                    l.jac_base[s] = rows_in_block[b];
+                    rows_in_block[b] += l.m;
+                }
+            }
+        }
+        let n = self.h.n;
+        let mut col_ptr = vec![0; n + 1];
+        for b in 0..nb {
+            for c in offs[b]..offs[b + 1] {
+                col_ptr[c + 1] = col_ptr[c] + rows_in_block[b];
+            }
+        }
+        let mut row_idx = vec![0; col_ptr[n]];
+        for l in &self.layouts {
+            for (s, b) in l.blocks.iter().enumerate() {
+                if let Some(b) = *b {
+                    for c in offs[b]..offs[b + 1] {
+                        let start = col_ptr[c] + l.jac_base[s];
+                        for (i, r) in row_idx[start..start + l.m].iter_mut().enumerate() {
+                            *r = l.r_off + i;
+                        }
+                    }
+                }
+            }
+        }
+        let nnz = row_idx.len();
+        self.jacobian = Some(JacobianSystem {
+            m: self.r_buf.len(),
+            n,
+            col_ptr,
+            row_idx,
+            values: vec![0.0; nnz],
+            residual: vec![0.0; self.r_buf.len()],
+        });
+    }
+
+    /// Evaluates every factor at `values` (with Jacobians when `jacobians`), in parallel on the
+    /// current rayon pool, into the per-factor buffers; returns the cost.
+    fn compute(
+        &mut self,
+        problem: &Problem,
+        values: &Values,
+        mode: RobustMode,
+        jacobians: bool,
+    ) -> Result<Evaluation, Error> {
+        let mut r_rest = self.r_buf.as_mut_slice();
+        let mut j_rest = self.j_buf.as_mut_slice();
+        let mut jobs = Vec::with_capacity(self.layouts.len());
+        for l in &self.layouts {
+            let (r, rest) = r_rest.split_at_mut(l.m);
+            r_rest = rest;
+            let size = l.m * l.cols[l.cols.len() - 1];
+            let (j, rest) = j_rest.split_at_mut(size);
+            j_rest = rest;
+            jobs.push((l, r, j));
+        }
+        let parts: Vec<Result<(f64, f64), Error>> = jobs
+            .into_par_iter()
+            .map(|(l, r, j)| {
+                let entry = problem.factors[l.id]
+                    .as_ref()
+                    .ok_or(Error::MissingFactor(l.id))?;
+                let vars: Vec<&dyn Variable> = l.vars.iter().map(|&p| values.at(p)).collect();
+                evaluate_one(l.id, entry, &vars, r, jacobians.then_some(j), mode)
+            })
+            .collect();
+        let mut eval = Evaluation::default();
+        for p in parts {
+            let (rho, s) = p?;
+            eval.cost += 0.5 * rho;
+            eval.chi2 += s;
+        }
+        Ok(eval)
+    }
+
+    /// The cost at `values` (no Jacobians).
+    pub fn evaluate(
+        &mut self,
+        problem: &Problem,
+        values: &Values,
+        mode: RobustMode,
+    ) -> Result<Evaluation, Error> {
+        self.compute(problem, values, mode, false)
+    }
+
+    /// Linearises at the problem's values: fills H, g and (if present) the Jacobian system.
+    pub fn linearize(&mut self, problem: &Problem, mode: RobustMode) -> Result<Evaluation, Error> {
+        let eval = self.compute(problem, &problem.values, mode, true)?;
+        self.scatter();
+        Ok(eval)
+    }
+
+    /// H ← Σ JᵢᵀJᵢ, g ← Σ Jᵢᵀrᵢ in factor order.
+    fn scatter(&mut self) {
+        let h = &mut self.h;
+        h.values.iter_mut().for_each(|v| *v = 0.0);
+        self.gradient.iter_mut().for_each(|v| *v = 0.0);
+        let offs = &h.block_offsets;
+        for l in &self.layouts {
+            let m = l.m;
+            let r = &self.r_buf[l.r_off..l.r_off + m];
+            let j = &self.j_buf[l.j_off..l.j_off + m * l.cols[l.cols.len() - 1]];
+            let col = |c: usize| &j[c * m..(c + 1) * m];
+            let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+            for (s, b) in l.blocks.iter().enumerate() {
+                if let Some(b) = *b {
+                    for i in 0..offs[b + 1] - offs[b] {
+                        self.gradient[offs[b] + i] += dot(col(l.cols[s] + i), r);
+                    }
+                }
+            }
+            for p in &l.pairs {
+                let (Some(bi), Some(bj)) = (l.blocks[p.row_slot], l.blocks[p.col_slot]) else {
+                    continue;
+                };
+                let (di, dj, oj) = (offs[bi + 1] - offs[bi], offs[bj + 1] - offs[bj], offs[bj]);
+                for k in 0..dj {
+                    let jc = col(l.cols[p.col_slot] + k);
+                    let ptr = h.col_ptr[oj + k];
+                    if p.diagonal {
+                        for i in k..di {
+                            h.values[ptr + i - k] += dot(col(l.cols[p.row_slot] + i), jc);
+                        }
+                    } else {
+                        let start = ptr + (dj - k) + p.base;
+                        for i in 0..di {
+                            h.values[start + i] += dot(col(l.cols[p.row_slot] + i), jc);
+                        }
+                    }
+                }
+            }
+        }
+        if let Some(jac) = &mut self.jacobian {
+            jac.residual.copy_from_slice(&self.r_buf);
+            for l in &self.layouts {
+                let m = l.m;
+                for (s, b) in l.blocks.iter().enumerate() {
+                    let Some(b) = *b else { continue };
+                    for k in 0..offs[b + 1] - offs[b] {
+                        let src = l.j_off + (l.cols[s] + k) * m;
+                        let dst = jac.col_ptr[offs[b] + k] + l.jac_base[s];
+                        jac.values[dst..dst + m].copy_from_slice(&self.j_buf[src..src + m]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Applies the step `delta` (by blocks) to `values`: x ← x ⊕ δ.
+    pub fn retract(&self, values: &mut Values, delta: &[f64]) {
+        let offs = &self.h.block_offsets;
+        for (b, &pos) in self.free.iter().enumerate() {
+            values.at_mut(pos).retract(&delta[offs[b]..offs[b + 1]]);
+        }
+    }
+}
+
+/// Evaluates, whitens and robustifies one factor; returns (ρ(s), s).
+fn evaluate_one(
+    id: usize,
+    entry: &Entry,
+    vars: &[&dyn Variable],
+    r: &mut [f64],
+    j: Option<&mut [f64]>,
+    mode: RobustMode,
+) -> Result<(f64, f64), Error> {
+    let factor: &dyn Factor = entry.factor.as_ref();
+    let non_finite = |what| Error::NonFinite {
+        factor: id,
+        name: factor.name(),
+        keys: factor.keys().to_vec(),
+        what,
+    };
+    let has_j = j.is_some();
+    let mut j = j;
+    factor.evaluate(vars, r, j.as_deref_mut())?;
+    if !r.iter().all(|v| v.is_finite()) {
+        return Err(non_finite("residual"));
+    }
+    if has_j && !j.as_deref().is_some_and(|j| j.iter().all(|v| v.is_finite())) {
+        return Err(non_finite("Jacobian"));
+    }
+    entry.noise.whiten(r);
+    if let Some(j) = j.as_deref_mut() {
+        entry.noise.whiten_jacobian(j);
+    }
+    let s: f64 = r.iter().map(|v| v * v).sum();
+    let rho = match &entry.kernel {
+        Some(kernel) => robustify(kernel.as_ref(), mode, r, j),
+        None => s,
+    };
+    Ok((rho, s))
+}

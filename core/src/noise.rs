@@ -1,0 +1,296 @@
+//! Gaussian noise models: how a residual is whitened before it enters the least-squares cost.
+
+use nalgebra::DMatrix;
+
+/// Why a noise model could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NoiseError {
+    /// A matrix that is not square or of the wrong size.
+    #[error("the {what} matrix is {rows}×{cols}, expected a square matrix")]
+    NotSquare {
+        /// "information" or "covariance".
+        what: &'static str,
+        /// Rows.
+        rows: usize,
+        /// Columns.
+        cols: usize,
+    },
+    /// A matrix that is not symmetric.
+    #[error("the {what} matrix is not symmetric (entries ({row}, {col}) and ({col}, {row}) differ by {difference:e})")]
+    NotSymmetric {
+        /// "information" or "covariance".
+        what: &'static str,
+        /// Row of the worst pair.
+        row: usize,
+        /// Column of the worst pair.
+        col: usize,
+        /// Their difference.
+        difference: f64,
+    },
+    /// A matrix that is not positive definite.
+    #[error("the {what} matrix is not positive definite")]
+    NotPositiveDefinite {
+        /// "information" or "covariance".
+        what: &'static str,
+    },
+    /// A NaN or infinite entry.
+    #[error("the {what} has a non-finite entry")]
+    NonFinite {
+        /// What was given.
+        what: &'static str,
+    },
+    /// A standard deviation or information that is not positive.
+    #[error("{what} {index} is {value}, it must be positive")]
+    NotPositive {
+        /// "sigma" or "information".
+        what: &'static str,
+        /// Its index.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+}
+
+#[derive(Clone, Debug, PartialEq)]
+enum Kind {
+    Unit(usize),
+    Isotropic { dim: usize, inv_sigma: f64 },
+    Diagonal(Vec<f64>),
+    /// Upper-triangular R with RᵀR = Ω.
+    Full(DMatrix<f64>),
+}
+
+/// A Gaussian noise model N(0, Σ), stored as the square-root information R (RᵀR = Σ⁻¹ = Ω),
+/// which whitens a residual r to R r so that ‖R r‖² = rᵀΩr.
+///
+/// ```
+/// use sextant_core::NoiseModel;
+/// use nalgebra::DMatrix;
+/// let info = DMatrix::from_row_slice(2, 2, &[4.0, 1.0, 1.0, 3.0]);
+/// let noise = NoiseModel::from_information(info.clone()).unwrap();
+/// let mut r = [1.0, -2.0];
+/// noise.whiten(&mut r);
+/// let chi2 = r[0] * r[0] + r[1] * r[1];
+/// assert!((chi2 - (4.0 - 4.0 + 12.0)).abs() < 1e-12); // rᵀΩr
+/// assert!(NoiseModel::from_information(DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 0.0, 1.0])).is_err());
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct NoiseModel {
+    kind: Kind,
+}
+
+fn check_matrix(m: &DMatrix<f64>, what: &'static str) -> Result<(), NoiseError> {
+    if !m.is_square() {
+        return Err(NoiseError::NotSquare {
+            what,
+            rows: m.nrows(),
+            cols: m.ncols(),
+        });
+    }
+    if !m.iter().all(|v| v.is_finite()) {
+        return Err(NoiseError::NonFinite { what });
+    }
+    let scale = m.amax().max(f64::MIN_POSITIVE);
+    let mut worst = (0, 0, 0.0);
+    for c in 0..m.ncols() {
+        for r in 0..c {
+            let d = (m[(r, c)] - m[(c, r)]).abs();
+            if d > worst.2 {
+                worst = (r, c, d);
+            }
+        }
+    }
+    if worst.2 > 1e-9 * scale {
+        return Err(NoiseError::NotSymmetric {
+            what,
+            row: worst.0,
+            col: worst.1,
+            difference: worst.2,
+        });
+    }
+    Ok(())
+}
+
+fn positive(values: &[f64], what: &'static str) -> Result<(), NoiseError> {
+    match values
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !(v.is_finite() && **v > 0.0))
+    {
+        Some((index, &value)) => Err(NoiseError::NotPositive { what, index, value }),
+        None => Ok(()),
+    }
+}
+
+impl NoiseModel {
+    /// Σ = I: the residual is already whitened.
+    pub fn unit(dim: usize) -> Self {
+        Self {
+            kind: Kind::Unit(dim),
+        }
+    }
+
+    /// Σ = σ² I.
+    pub fn isotropic(dim: usize, sigma: f64) -> Result<Self, NoiseError> {
+        positive(&[sigma], "sigma")?;
+        Ok(Self {
+            kind: Kind::Isotropic {
+                dim,
+                inv_sigma: sigma.recip(),
+            },
+        })
+    }
+
+    /// Σ = diag(σᵢ²).
+    pub fn from_sigmas(sigmas: &[f64]) -> Result<Self, NoiseError> {
+        positive(sigmas, "sigma")?;
+        Ok(Self {
+            kind: Kind::Diagonal(sigmas.iter().map(|s| s.recip()).collect()),
+        })
+    }
+
+    /// Ω = diag(ωᵢ).
+    pub fn from_diagonal_information(information: &[f64]) -> Result<Self, NoiseError> {
+        positive(information, "information")?;
+        Ok(Self {
+            kind: Kind::Diagonal(information.iter().map(|w| w.sqrt()).collect()),
+        })
+    }
+
+    /// A full information matrix Ω (symmetric positive definite), whitened by its Cholesky
+    /// factor.
+    pub fn from_information(information: DMatrix<f64>) -> Result<Self, NoiseError> {
+        const WHAT: &str = "information";
+        check_matrix(&information, WHAT)?;
+        let chol = information
+            .cholesky()
+            .ok_or(NoiseError::NotPositiveDefinite { what: WHAT })?;
+        Ok(Self {
+            kind: Kind::Full(chol.l().transpose()),
+        })
+    }
+
+    /// A full covariance matrix Σ (symmetric positive definite).
+    pub fn from_covariance(covariance: DMatrix<f64>) -> Result<Self, NoiseError> {
+        const WHAT: &str = "covariance";
+        check_matrix(&covariance, WHAT)?;
+        let chol = covariance
+            .cholesky()
+            .ok_or(NoiseError::NotPositiveDefinite { what: WHAT })?;
+        // Ω = Σ⁻¹ = L⁻ᵀL⁻¹, so R = L⁻¹ is lower-triangular; refactor Ω for an upper R.
+        let information = chol.inverse();
+        let sym = (&information + information.transpose()) * 0.5;
+        Self::from_information(sym).map_err(|_| NoiseError::NotPositiveDefinite { what: WHAT })
+    }
+
+    /// The residual dimension.
+    pub fn dim(&self) -> usize {
+        match &self.kind {
+            Kind::Unit(d) | Kind::Isotropic { dim: d, .. } => *d,
+            Kind::Diagonal(v) => v.len(),
+            Kind::Full(r) => r.nrows(),
+        }
+    }
+
+    /// The square-root information R (RᵀR = Ω), upper-triangular.
+    pub fn sqrt_information(&self) -> DMatrix<f64> {
+        match &self.kind {
+            Kind::Unit(d) => DMatrix::identity(*d, *d),
+            Kind::Isotropic { dim, inv_sigma } => DMatrix::identity(*dim, *dim) * *inv_sigma,
+            Kind::Diagonal(v) => DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(v)),
+            Kind::Full(r) => r.clone(),
+        }
+    }
+
+    /// The information matrix Ω.
+    pub fn information(&self) -> DMatrix<f64> {
+        let r = self.sqrt_information();
+        r.transpose() * r
+    }
+
+    /// r ← R r.
+    pub fn whiten(&self, r: &mut [f64]) {
+        match &self.kind {
+            Kind::Unit(_) => {}
+            Kind::Isotropic { inv_sigma, .. } => r.iter_mut().for_each(|v| *v *= inv_sigma),
+            Kind::Diagonal(w) => r.iter_mut().zip(w).for_each(|(v, w)| *v *= w),
+            Kind::Full(sr) => {
+                // Row i of the upper-triangular R reads entries ≥ i only, so a top-down pass
+                // can overwrite r in place.
+                let m = r.len();
+                for i in 0..m {
+                    let mut acc = 0.0;
+                    for (k, rk) in r.iter().enumerate().skip(i) {
+                        acc += sr[(i, k)] * rk;
+                    }
+                    r[i] = acc;
+                }
+                debug_assert_eq!(m, sr.nrows());
+            }
+        }
+    }
+
+    /// J ← R J for a column-major Jacobian with `self.dim()` rows.
+    pub fn whiten_jacobian(&self, jacobian: &mut [f64]) {
+        let m = self.dim();
+        if m == 0 {
+            return;
+        }
+        for col in jacobian.chunks_exact_mut(m) {
+            self.whiten(col);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn whitening_gives_the_mahalanobis_norm() {
+        let cov = DMatrix::from_row_slice(3, 3, &[2.0, 0.3, 0.1, 0.3, 1.0, -0.2, 0.1, -0.2, 0.5]);
+        let info = cov.clone().try_inverse().unwrap();
+        let r = nalgebra::DVector::from_vec(vec![0.4, -1.0, 2.0]);
+        let expected = (r.transpose() * &info * &r)[0];
+        for noise in [
+            NoiseModel::from_covariance(cov).unwrap(),
+            NoiseModel::from_information(info.clone()).unwrap(),
+        ] {
+            let mut w = r.as_slice().to_vec();
+            noise.whiten(&mut w);
+            let chi2: f64 = w.iter().map(|v| v * v).sum();
+            assert!((chi2 - expected).abs() < 1e-12 * expected);
+            assert!((noise.information() - &info).amax() < 1e-10);
+        }
+        let mut w = [1.0, 2.0];
+        NoiseModel::from_sigmas(&[0.5, 4.0]).unwrap().whiten(&mut w);
+        assert_eq!(w, [2.0, 0.5]);
+        let mut w = [1.0, 2.0];
+        NoiseModel::from_diagonal_information(&[4.0, 0.25]).unwrap().whiten(&mut w);
+        assert_eq!(w, [2.0, 1.0]);
+        let mut w = [1.0, 2.0];
+        NoiseModel::isotropic(2, 0.1).unwrap().whiten(&mut w);
+        assert!((w[1] - 20.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_matrices_are_rejected() {
+        let asym = DMatrix::from_row_slice(2, 2, &[1.0, 0.5, 0.0, 1.0]);
+        assert!(matches!(
+            NoiseModel::from_information(asym),
+            Err(NoiseError::NotSymmetric { row: 0, col: 1, .. })
+        ));
+        let indef = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        assert_eq!(
+            NoiseModel::from_information(indef),
+            Err(NoiseError::NotPositiveDefinite {
+                what: "information"
+            })
+        );
+        let nan = DMatrix::from_row_slice(1, 1, &[f64::NAN]);
+        assert!(NoiseModel::from_covariance(nan).is_err());
+        assert!(NoiseModel::from_sigmas(&[1.0, 0.0]).is_err());
+        assert!(NoiseModel::isotropic(3, -1.0).is_err());
+        assert!(NoiseModel::from_information(DMatrix::zeros(2, 3)).is_err());
+    }
+}

@@ -1,0 +1,800 @@
+//! Gauss-Newton, Levenberg-Marquardt and Powell's Dogleg, with their options, per-iteration
+//! records and summary.
+
+use core::fmt;
+use std::time::Instant;
+
+use crate::error::Error;
+use crate::linear::{LinearSolver, LinearSolverError, SparseCholesky};
+use crate::linearize::{Evaluation, Structure};
+use crate::problem::Problem;
+use crate::robust::RobustMode;
+
+/// Options shared by every optimiser. The defaults follow Ceres' `Solver::Options`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Options {
+    /// Stop after this many iterations (accepted or not). Default 100.
+    pub max_iterations: usize,
+    /// Stop when an accepted step changes the cost by at most this fraction of it
+    /// (|ΔF| ≤ ε F). Default 1e-6.
+    pub function_tolerance: f64,
+    /// Stop when an accepted step changes the cost by at most this much (|ΔF| ≤ ε).
+    /// Default 1e-20, which matters only for zero-residual problems.
+    pub absolute_tolerance: f64,
+    /// Stop when the gradient's largest entry is at most this. Default 1e-10.
+    pub gradient_tolerance: f64,
+    /// Stop when the step's root-mean-square entry is at most this. Default 1e-10.
+    pub parameter_tolerance: f64,
+    /// Threads for the linearisation; 0 uses rayon's global pool (all cores). Default 0.
+    /// The result is the same for any number of threads.
+    pub num_threads: usize,
+    /// How robust kernels enter the system. Default [`RobustMode::Triggs`].
+    pub robust_mode: RobustMode,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            max_iterations: 100,
+            function_tolerance: 1e-6,
+            absolute_tolerance: 1e-20,
+            gradient_tolerance: 1e-10,
+            parameter_tolerance: 1e-10,
+            num_threads: 0,
+            robust_mode: RobustMode::Triggs,
+        }
+    }
+}
+
+/// What happened in one iteration.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IterationRecord {
+    /// 1-based iteration number.
+    pub iteration: usize,
+    /// The cost ½Σρ after the iteration (the old one when the step was rejected).
+    pub cost: f64,
+    /// The cost change of the step tried (negative is a decrease), 0 when none was tried.
+    pub cost_change: f64,
+    /// ‖δ‖ of the step tried.
+    pub step_norm: f64,
+    /// max |gᵢ| at the start of the iteration.
+    pub gradient_norm: f64,
+    /// λ for Levenberg-Marquardt, the trust-region radius for Dogleg, 0 for Gauss-Newton.
+    pub damping: f64,
+    /// Whether the step was accepted.
+    pub accepted: bool,
+    /// Seconds spent evaluating and linearising.
+    pub linearize_seconds: f64,
+    /// Seconds spent in the linear solver.
+    pub solve_seconds: f64,
+}
+
+/// Why an optimiser stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Termination {
+    /// The relative cost change fell below `function_tolerance`.
+    FunctionTolerance,
+    /// The absolute cost change fell below `absolute_tolerance`.
+    AbsoluteTolerance,
+    /// The gradient fell below `gradient_tolerance`.
+    GradientTolerance,
+    /// The step fell below `parameter_tolerance`.
+    ParameterTolerance,
+    /// `max_iterations` were used up.
+    MaxIterations,
+    /// Levenberg-Marquardt's damping or Dogleg's radius reached its limit without a step
+    /// that lowers the cost: the point is a minimum to working precision, or the model is
+    /// wrong.
+    NoProgress,
+    /// The observer asked to stop.
+    UserRequested,
+    /// Nothing to optimise: no variable is free.
+    NoVariables,
+}
+
+impl Termination {
+    /// Whether the result is a converged solution (Ceres' `IsSolutionUsable` is broader: it
+    /// also accepts `MaxIterations`).
+    pub fn converged(self) -> bool {
+        matches!(
+            self,
+            Self::FunctionTolerance
+                | Self::AbsoluteTolerance
+                | Self::GradientTolerance
+                | Self::ParameterTolerance
+                | Self::NoVariables
+        )
+    }
+}
+
+/// The report of one optimisation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Summary {
+    /// The optimiser's name.
+    pub optimizer: &'static str,
+    /// The linear solver's name.
+    pub linear_solver: &'static str,
+    /// The cost ½Σρ at the start.
+    pub initial_cost: f64,
+    /// The cost at the end.
+    pub final_cost: f64,
+    /// Σ‖Rr‖² (unrobustified) at the start.
+    pub initial_chi2: f64,
+    /// Σ‖Rr‖² at the end.
+    pub final_chi2: f64,
+    /// One record per iteration.
+    pub iterations: Vec<IterationRecord>,
+    /// Why it stopped.
+    pub termination: Termination,
+    /// Free variables and their total tangent dimension.
+    pub variables: (usize, usize),
+    /// Factors and residual rows.
+    pub residuals: (usize, usize),
+    /// Seconds in all (structure, analysis, iterations).
+    pub total_seconds: f64,
+}
+
+impl Summary {
+    /// Accepted steps.
+    pub fn accepted_steps(&self) -> usize {
+        self.iterations.iter().filter(|r| r.accepted).count()
+    }
+}
+
+impl fmt::Display for Summary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "{} with {}", self.optimizer, self.linear_solver)?;
+        writeln!(
+            f,
+            "{:>4} {:>14} {:>11} {:>10} {:>10} {:>10} {:>9} {:>9}",
+            "iter", "cost", "change", "|step|", "|grad|", "damping", "lin [s]", "solve [s]"
+        )?;
+        for r in &self.iterations {
+            writeln!(
+                f,
+                "{:>4} {:>14.6e} {:>11.3e} {:>10.3e} {:>10.3e} {:>10.2e} {:>9.4} {:>9.4}{}",
+                r.iteration,
+                r.cost,
+                r.cost_change,
+                r.step_norm,
+                r.gradient_norm,
+                r.damping,
+                r.linearize_seconds,
+                r.solve_seconds,
+                if r.accepted { "" } else { "  rejected" }
+            )?;
+        }
+        write!(
+            f,
+            "cost {:.6e} -> {:.6e} in {} iterations ({:.3} s): {:?}",
+            self.initial_cost,
+            self.final_cost,
+            self.iterations.len(),
+            self.total_seconds,
+            self.termination
+        )
+    }
+}
+
+/// A callback run after every iteration; returning `false` stops the optimiser.
+pub type Observer = Box<dyn FnMut(&IterationRecord) -> bool + Send>;
+
+/// What the three optimisers share: options, the linear solver, an observer and the cached
+/// structure, which is reused while the problem's structure does not change.
+struct Core {
+    options: Options,
+    solver: Box<dyn LinearSolver>,
+    observer: Option<Observer>,
+    cache: Option<(u64, u64, Structure)>,
+}
+
+impl Core {
+    fn new(options: Options) -> Self {
+        Self {
+            options,
+            solver: Box::new(SparseCholesky::default()),
+            observer: None,
+            cache: None,
+        }
+    }
+}
+
+/// One optimisation run: the problem, its structure, timings and the iteration log.
+struct Run<'a> {
+    problem: &'a mut Problem,
+    structure: Structure,
+    solver: &'a mut dyn LinearSolver,
+    observer: Option<&'a mut Observer>,
+    options: &'a Options,
+    pool: Option<rayon::ThreadPool>,
+    records: Vec<IterationRecord>,
+    start: Instant,
+    initial: Evaluation,
+    current: Evaluation,
+    lin_seconds: f64,
+}
+
+impl<'a> Run<'a> {
+    fn start(core: &'a mut Core, problem: &'a mut Problem) -> Result<Self, Error> {
+        let start = Instant::now();
+        for w in problem.gauge_warnings() {
+            log::warn!("{w}");
+        }
+        let with_jac = core.solver.needs_jacobian();
+        let structure = match core.cache.take() {
+            Some((uid, rev, s))
+                if uid == problem.uid
+                    && rev == problem.revision
+                    && s.jacobian.is_some() == with_jac =>
+            {
+                s
+            }
+            _ => {
+                let s = Structure::new(problem, with_jac)?;
+                core.solver.analyze(&s.h, s.jacobian.as_ref())?;
+                s
+            }
+        };
+        if !structure.unobserved.is_empty() {
+            log::warn!(
+                "{} variable(s) are on no factor and stay at their values (first: {})",
+                structure.unobserved.len(),
+                structure.unobserved[0]
+            );
+        }
+        let pool = match core.options.num_threads {
+            0 => None,
+            n => Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build()
+                    .map_err(|e| Error::InvalidOption(format!("num_threads = {n}: {e}")))?,
+            ),
+        };
+        let mut run = Run {
+            problem,
+            structure,
+            solver: core.solver.as_mut(),
+            observer: core.observer.as_mut(),
+            options: &core.options,
+            pool,
+            records: Vec::new(),
+            start,
+            initial: Evaluation::default(),
+            current: Evaluation::default(),
+            lin_seconds: 0.0,
+        };
+        run.current = run.linearize()?;
+        run.initial = run.current;
+        Ok(run)
+    }
+
+    fn in_pool<T: Send>(pool: &Option<rayon::ThreadPool>, f: impl FnOnce() -> T + Send) -> T {
+        match pool {
+            Some(p) => p.install(f),
+            None => f(),
+        }
+    }
+
+    fn linearize(&mut self) -> Result<Evaluation, Error> {
+        let t = Instant::now();
+        let (structure, problem, mode) = (&mut self.structure, &*self.problem, self.options.robust_mode);
+        let e = Self::in_pool(&self.pool, || structure.linearize(problem, mode))?;
+        self.lin_seconds += t.elapsed().as_secs_f64();
+        Ok(e)
+    }
+
+    /// Solves (H + diag(d)) δ = −g.
+    fn solve(&mut self, damping: &[f64]) -> (Result<Vec<f64>, LinearSolverError>, f64) {
+        let t = Instant::now();
+        let rhs: Vec<f64> = self.structure.gradient.iter().map(|v| -v).collect();
+        let mut x = vec![0.0; rhs.len()];
+        let s = &self.structure;
+        let r = self
+            .solver
+            .solve(&s.h, s.jacobian.as_ref(), damping, &rhs, &mut x)
+            .map(|_| x);
+        (r, t.elapsed().as_secs_f64())
+    }
+
+    /// The values moved by δ and their cost; `Ok(None)` when the cost is not finite there.
+    fn trial(&mut self, delta: &[f64]) -> Result<Option<(crate::Values, Evaluation)>, Error> {
+        let t = Instant::now();
+        let mut candidate = self.problem.values.clone();
+        self.structure.retract(&mut candidate, delta);
+        let (structure, problem, mode) = (&mut self.structure, &*self.problem, self.options.robust_mode);
+        let e = Self::in_pool(&self.pool, || structure.evaluate(problem, &candidate, mode));
+        self.lin_seconds += t.elapsed().as_secs_f64();
+        match e {
+            Ok(e) if e.cost.is_finite() => Ok(Some((candidate, e))),
+            Ok(_) | Err(Error::NonFinite { .. }) => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// −(gᵀδ + ½δᵀHδ), the decrease the quadratic model predicts.
+    fn predicted(&self, delta: &[f64]) -> f64 {
+        let mut hd = vec![0.0; delta.len()];
+        self.structure.h.mul_vec(delta, &mut hd);
+        let gd: f64 = self.structure.gradient.iter().zip(delta).map(|(a, b)| a * b).sum();
+        let dhd: f64 = hd.iter().zip(delta).map(|(a, b)| a * b).sum();
+        -(gd + 0.5 * dhd)
+    }
+
+    fn gradient_norm(&self) -> f64 {
+        self.structure.gradient.iter().fold(0.0, |m, v| m.max(v.abs()))
+    }
+
+    fn step_small(&self, delta: &[f64]) -> bool {
+        let n = delta.len().max(1) as f64;
+        (delta.iter().map(|v| v * v).sum::<f64>() / n).sqrt() <= self.options.parameter_tolerance
+    }
+
+    fn accept(&mut self, values: crate::Values) -> Result<Evaluation, Error> {
+        self.problem.values = values;
+        self.current = self.linearize()?;
+        Ok(self.current)
+    }
+
+    /// Logs the record, calls the observer; `Some` termination when the observer says stop.
+    fn record(&mut self, r: IterationRecord) -> Option<Termination> {
+        log::debug!(
+            "iter {:>3} cost {:.6e} change {:.3e} |step| {:.3e} |g| {:.3e} damping {:.2e}{}",
+            r.iteration,
+            r.cost,
+            r.cost_change,
+            r.step_norm,
+            r.gradient_norm,
+            r.damping,
+            if r.accepted { "" } else { " rejected" }
+        );
+        let keep_going = self.observer.as_mut().is_none_or(|o| o(&r));
+        self.records.push(r);
+        (!keep_going).then_some(Termination::UserRequested)
+    }
+
+    /// The termination for an accepted change of the cost from `old` to `new`.
+    fn converged(&self, old: f64, new: f64) -> Option<Termination> {
+        let change = (old - new).abs();
+        if change <= self.options.absolute_tolerance {
+            Some(Termination::AbsoluteTolerance)
+        } else if change <= self.options.function_tolerance * old {
+            Some(Termination::FunctionTolerance)
+        } else {
+            None
+        }
+    }
+
+    fn indefinite(&self, e: LinearSolverError) -> Error {
+        match e {
+            LinearSolverError::NotPositiveDefinite { column } | LinearSolverError::Singular { column } => {
+                match self.structure.key_of_column(column) {
+                    Some(key) => Error::Indefinite { key, source: e },
+                    None => Error::LinearSolver(e),
+                }
+            }
+            other => Error::LinearSolver(other),
+        }
+    }
+
+    /// The summary, and the structure with its key for the optimiser's cache.
+    fn finish(
+        self,
+        optimizer: &'static str,
+        termination: Termination,
+        linear_solver: &'static str,
+    ) -> (Summary, (u64, u64, Structure)) {
+        let s = &self.structure;
+        let summary = Summary {
+            optimizer,
+            linear_solver,
+            initial_cost: self.initial.cost,
+            final_cost: self.current.cost,
+            initial_chi2: self.initial.chi2,
+            final_chi2: self.current.chi2,
+            iterations: self.records,
+            termination,
+            variables: (s.free.len(), s.h.n),
+            residuals: (self.problem.num_factors(), s.num_residuals()),
+            total_seconds: self.start.elapsed().as_secs_f64(),
+        };
+        (summary, (self.problem.uid, self.problem.revision, self.structure))
+    }
+
+    /// Takes back the lin/solve seconds accumulated since the last record.
+    fn take_lin_seconds(&mut self) -> f64 {
+        core::mem::take(&mut self.lin_seconds)
+    }
+}
+
+/// Shared plumbing of the three optimiser types.
+macro_rules! optimizer_common {
+    ($t:ident) => {
+        impl $t {
+            /// Uses `solver` for the linear systems (default: [`SparseCholesky`] with AMD).
+            pub fn with_linear_solver(mut self, solver: Box<dyn LinearSolver>) -> Self {
+                self.core.solver = solver;
+                self.core.cache = None;
+                self
+            }
+            /// Calls `observer` after every iteration; it returns `false` to stop.
+            pub fn with_observer(
+                mut self,
+                observer: impl FnMut(&IterationRecord) -> bool + Send + 'static,
+            ) -> Self {
+                self.core.observer = Some(Box::new(observer));
+                self
+            }
+            /// The options.
+            pub fn options(&self) -> &Options {
+                &self.core.options
+            }
+            /// The options, mutably.
+            pub fn options_mut(&mut self) -> &mut Options {
+                &mut self.core.options
+            }
+            /// Optimises `problem` in place and reports how it went.
+            pub fn optimize(&mut self, problem: &mut Problem) -> Result<Summary, Error> {
+                let name = self.core.solver.name();
+                let settings = self.settings();
+                let mut run = Run::start(&mut self.core, problem)?;
+                let termination = if run.structure.h.n == 0 {
+                    Termination::NoVariables
+                } else {
+                    Self::iterate(settings, &mut run)?
+                };
+                let (summary, cache) = run.finish(Self::NAME, termination, name);
+                self.core.cache = Some(cache);
+                Ok(summary)
+            }
+        }
+    };
+}
+
+/// Gauss-Newton: δ = −H⁻¹g, every step accepted. Fast near a good solution; fails on an
+/// indefinite or singular system (gauge freedom), which Levenberg-Marquardt damps.
+pub struct GaussNewton {
+    core: Core,
+}
+
+impl Default for GaussNewton {
+    fn default() -> Self {
+        Self::new(Options::default())
+    }
+}
+
+impl GaussNewton {
+    const NAME: &'static str = "Gauss-Newton";
+
+    /// A Gauss-Newton optimiser with `options`.
+    pub fn new(options: Options) -> Self {
+        Self {
+            core: Core::new(options),
+        }
+    }
+
+    fn settings(&self) {}
+
+    fn iterate(_: (), run: &mut Run<'_>) -> Result<Termination, Error> {
+        let zero = vec![0.0; run.structure.h.n];
+        for iteration in 1..=run.options.max_iterations {
+            let gradient_norm = run.gradient_norm();
+            if gradient_norm <= run.options.gradient_tolerance {
+                return Ok(Termination::GradientTolerance);
+            }
+            let (delta, solve_seconds) = run.solve(&zero);
+            let delta = delta.map_err(|e| run.indefinite(e))?;
+            let step_norm = norm(&delta);
+            if run.step_small(&delta) {
+                return Ok(Termination::ParameterTolerance);
+            }
+            let old = run.current.cost;
+            let mut values = run.problem.values.clone();
+            run.structure.retract(&mut values, &delta);
+            let new = run.accept(values)?.cost;
+            let record = IterationRecord {
+                iteration,
+                cost: new,
+                cost_change: new - old,
+                step_norm,
+                gradient_norm,
+                damping: 0.0,
+                accepted: true,
+                linearize_seconds: run.take_lin_seconds(),
+                solve_seconds,
+            };
+            if let Some(t) = run.record(record).or_else(|| run.converged(old, new)) {
+                return Ok(t);
+            }
+        }
+        Ok(Termination::MaxIterations)
+    }
+}
+
+optimizer_common!(GaussNewton);
+
+/// Levenberg-Marquardt: (H + λD) δ = −g with the gain-ratio update of λ from Nielsen (1999),
+/// "Damping parameter in Marquardt's method", IMM-REP-1999-05: on success
+/// λ ← λ max(1/3, 1 − (2ρ − 1)³), ν ← 2; on failure λ ← λν, ν ← 2ν.
+///
+/// With `marquardt_scaling` (the default) D = diag(H) clamped to [1e-6, 1e32], as Ceres does;
+/// without it D = I. A rejected step changes only the diagonal, so it costs a numeric
+/// refactorisation and no new symbolic analysis.
+pub struct LevenbergMarquardt {
+    core: Core,
+    /// λ₀ = `initial_lambda` (scaled) or `initial_lambda` · max Hᵢᵢ (unscaled). Default 1e-4.
+    pub initial_lambda: f64,
+    /// Scale the damping by diag(H). Default true.
+    pub marquardt_scaling: bool,
+}
+
+impl Default for LevenbergMarquardt {
+    fn default() -> Self {
+        Self::new(Options::default())
+    }
+}
+
+impl LevenbergMarquardt {
+    const NAME: &'static str = "Levenberg-Marquardt";
+    const MAX_LAMBDA: f64 = 1e32;
+    const MIN_LAMBDA: f64 = 1e-16;
+
+    /// A Levenberg-Marquardt optimiser with `options`.
+    pub fn new(options: Options) -> Self {
+        Self {
+            core: Core::new(options),
+            initial_lambda: 1e-4,
+            marquardt_scaling: true,
+        }
+    }
+
+    fn settings(&self) -> (f64, bool) {
+        (self.initial_lambda, self.marquardt_scaling)
+    }
+
+    fn iterate(
+        (initial_lambda, marquardt_scaling): (f64, bool),
+        run: &mut Run<'_>,
+    ) -> Result<Termination, Error> {
+        let n = run.structure.h.n;
+        let diag_of = |run: &Run<'_>| -> Vec<f64> {
+            let h = &run.structure.h;
+            h.diag.iter().map(|&p| h.values[p].clamp(1e-6, 1e32)).collect()
+        };
+        let mut scale = if marquardt_scaling { diag_of(run) } else { vec![1.0; n] };
+        let mut lambda = if marquardt_scaling {
+            initial_lambda
+        } else {
+            initial_lambda * scale_max(&diag_of(run))
+        };
+        let mut nu = 2.0;
+        let mut damping = vec![0.0; n];
+        for iteration in 1..=run.options.max_iterations {
+            let gradient_norm = run.gradient_norm();
+            if gradient_norm <= run.options.gradient_tolerance {
+                return Ok(Termination::GradientTolerance);
+            }
+            for (d, s) in damping.iter_mut().zip(&scale) {
+                *d = lambda * s;
+            }
+            let (delta, solve_seconds) = run.solve(&damping);
+            let mut record = IterationRecord {
+                iteration,
+                cost: run.current.cost,
+                cost_change: 0.0,
+                step_norm: 0.0,
+                gradient_norm,
+                damping: lambda,
+                accepted: false,
+                linearize_seconds: 0.0,
+                solve_seconds,
+            };
+            let outcome = match delta {
+                Ok(delta) => {
+                    record.step_norm = norm(&delta);
+                    if run.step_small(&delta) {
+                        return Ok(Termination::ParameterTolerance);
+                    }
+                    let predicted = run.predicted(&delta);
+                    run.trial(&delta)?.map(|(values, e)| (values, e, predicted))
+                }
+                Err(LinearSolverError::NotPositiveDefinite { .. }) => None,
+                Err(e) => return Err(run.indefinite(e)),
+            };
+            let old = run.current.cost;
+            let mut stop = None;
+            match outcome {
+                Some((values, e, predicted)) if predicted > 0.0 && old - e.cost > 0.0 => {
+                    let rho = (old - e.cost) / predicted;
+                    let new = run.accept(values)?.cost;
+                    lambda = (lambda * (1.0 / 3.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3)))
+                        .max(Self::MIN_LAMBDA);
+                    nu = 2.0;
+                    if marquardt_scaling {
+                        scale = diag_of(run);
+                    }
+                    record.accepted = true;
+                    record.cost = new;
+                    record.cost_change = new - old;
+                    stop = run.converged(old, new);
+                }
+                other => {
+                    record.cost_change = other.map_or(0.0, |(_, e, _)| e.cost - old);
+                    lambda *= nu;
+                    nu *= 2.0;
+                    if lambda > Self::MAX_LAMBDA {
+                        stop = Some(Termination::NoProgress);
+                    }
+                }
+            }
+            record.linearize_seconds = run.take_lin_seconds();
+            if let Some(t) = run.record(record).or(stop) {
+                return Ok(t);
+            }
+        }
+        Ok(Termination::MaxIterations)
+    }
+}
+
+optimizer_common!(LevenbergMarquardt);
+
+/// Powell's dogleg trust-region method (Nocedal & Wright 2006, "Numerical Optimization",
+/// §4.1), in the variables scaled by D = √diag(H) as Ceres does: the step is the Gauss-Newton
+/// step when it lies inside the trust region ‖Dδ‖ ≤ Δ, else the steepest-descent (Cauchy) step
+/// cut at Δ, else the point where the path between them leaves the region. A rejected step
+/// reuses both steps and costs no solve.
+pub struct Dogleg {
+    core: Core,
+    /// The initial radius Δ₀ in scaled variables. Default 1e4.
+    pub initial_radius: f64,
+}
+
+impl Default for Dogleg {
+    fn default() -> Self {
+        Self::new(Options::default())
+    }
+}
+
+impl Dogleg {
+    const NAME: &'static str = "Dogleg";
+    const MIN_RADIUS: f64 = 1e-32;
+    const MAX_RADIUS: f64 = 1e16;
+
+    /// A dogleg optimiser with `options`.
+    pub fn new(options: Options) -> Self {
+        Self {
+            core: Core::new(options),
+            initial_radius: 1e4,
+        }
+    }
+
+    /// The Gauss-Newton step (damped by μD² only if H is not positive definite), the Cauchy
+    /// step and the scaling D, with the seconds the solves took.
+    fn steps(run: &mut Run<'_>) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>, f64), Error> {
+        let h = &run.structure.h;
+        let d2: Vec<f64> = h.diag.iter().map(|&p| h.values[p].clamp(1e-6, 1e32)).collect();
+        let mut mu = 0.0;
+        let mut seconds = 0.0;
+        let gn = loop {
+            let damping: Vec<f64> = d2.iter().map(|v| mu * v).collect();
+            let (r, s) = run.solve(&damping);
+            seconds += s;
+            match r {
+                Ok(x) => break x,
+                Err(LinearSolverError::NotPositiveDefinite { .. }) if mu < 1e8 => {
+                    mu = (mu * 10.0).max(1e-8);
+                }
+                Err(e) => return Err(run.indefinite(e)),
+            }
+        };
+        // Steepest descent in y = Dδ: −α D⁻¹g with α = ‖D⁻¹g‖² / (D⁻²g)ᵀH(D⁻²g).
+        let g = &run.structure.gradient;
+        let dg: Vec<f64> = g.iter().zip(&d2).map(|(g, d)| g / d).collect();
+        let mut hdg = vec![0.0; dg.len()];
+        run.structure.h.mul_vec(&dg, &mut hdg);
+        let num: f64 = g.iter().zip(&dg).map(|(a, b)| a * b).sum();
+        let den: f64 = dg.iter().zip(&hdg).map(|(a, b)| a * b).sum();
+        let alpha = if den > 0.0 { num / den } else { 0.0 };
+        let cauchy: Vec<f64> = dg.iter().map(|v| -alpha * v).collect();
+        let scale: Vec<f64> = d2.iter().map(|v| v.sqrt()).collect();
+        Ok((gn, cauchy, scale, seconds))
+    }
+
+    fn settings(&self) -> f64 {
+        self.initial_radius
+    }
+
+    fn iterate(initial_radius: f64, run: &mut Run<'_>) -> Result<Termination, Error> {
+        let mut radius = initial_radius;
+        let mut steps = None;
+        for iteration in 1..=run.options.max_iterations {
+            let gradient_norm = run.gradient_norm();
+            if gradient_norm <= run.options.gradient_tolerance {
+                return Ok(Termination::GradientTolerance);
+            }
+            let mut solve_seconds = 0.0;
+            if steps.is_none() {
+                let (gn, cauchy, scale, s) = Self::steps(run)?;
+                solve_seconds = s;
+                steps = Some((gn, cauchy, scale));
+            }
+            let Some((gn, cauchy, scale)) = steps.as_ref() else {
+                unreachable!("computed above")
+            };
+            let scaled = |v: &[f64]| v.iter().zip(scale).map(|(a, d)| (a * d).powi(2)).sum::<f64>().sqrt();
+            let (gn_norm, sd_norm) = (scaled(gn), scaled(cauchy));
+            let delta: Vec<f64> = if gn_norm <= radius {
+                gn.clone()
+            } else if sd_norm >= radius {
+                cauchy.iter().map(|v| v * radius / sd_norm).collect()
+            } else {
+                // β with ‖a + β(b − a)‖ = Δ, a = D δ_sd, b = D δ_gn.
+                let a: Vec<f64> = cauchy.iter().zip(scale).map(|(v, d)| v * d).collect();
+                let ba: Vec<f64> = gn.iter().zip(cauchy).zip(scale).map(|((g, c), d)| (g - c) * d).collect();
+                let c: f64 = a.iter().zip(&ba).map(|(x, y)| x * y).sum();
+                let bb: f64 = ba.iter().map(|v| v * v).sum();
+                let aa: f64 = a.iter().map(|v| v * v).sum();
+                let beta = (-c + (c * c + bb * (radius * radius - aa)).max(0.0).sqrt()) / bb;
+                cauchy.iter().zip(gn).map(|(c, g)| c + beta * (g - c)).collect()
+            };
+            let step_norm = norm(&delta);
+            if run.step_small(&delta) {
+                return Ok(Termination::ParameterTolerance);
+            }
+            let scaled_norm = scaled(&delta);
+            let predicted = run.predicted(&delta);
+            let old = run.current.cost;
+            let mut record = IterationRecord {
+                iteration,
+                cost: old,
+                cost_change: 0.0,
+                step_norm,
+                gradient_norm,
+                damping: radius,
+                accepted: false,
+                linearize_seconds: 0.0,
+                solve_seconds,
+            };
+            let mut stop = None;
+            let trial = run.trial(&delta)?;
+            let rho = match &trial {
+                Some((_, e)) if predicted > 0.0 => (old - e.cost) / predicted,
+                _ => -1.0,
+            };
+            match trial {
+                Some((values, _)) if rho > 1e-3 => {
+                    let new = run.accept(values)?.cost;
+                    steps = None;
+                    record.accepted = true;
+                    record.cost = new;
+                    record.cost_change = new - old;
+                    stop = run.converged(old, new);
+                }
+                other => record.cost_change = other.map_or(0.0, |(_, e)| e.cost - old),
+            }
+            if rho > 0.75 {
+                radius = radius.max(3.0 * scaled_norm).min(Self::MAX_RADIUS);
+            } else if rho < 0.25 {
+                radius = 0.5 * radius.min(scaled_norm);
+                if radius < Self::MIN_RADIUS {
+                    stop = stop.or(Some(Termination::NoProgress));
+                }
+            }
+            record.linearize_seconds = run.take_lin_seconds();
+            if let Some(t) = run.record(record).or(stop) {
+                return Ok(t);
+            }
+        }
+        Ok(Termination::MaxIterations)
+    }
+}
+
+optimizer_common!(Dogleg);
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+fn scale_max(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |m, x| m.max(*x))
+}
