@@ -143,7 +143,8 @@ impl<R: Residual<IN, OUT>, const IN: usize, const OUT: usize> AutoDiff<R, IN, OU
     pub fn dual_jacobian(&self, vars: &R::Vars) -> (SVector<f64, OUT>, SMatrix<f64, OUT, IN>) {
         let mut seed: SVector<Dual<IN>, IN> = SVector::from_element(Dual::<IN>::from_re(0.0));
         for (i, s) in seed.iter_mut().enumerate() {
-            s.eps = num_dual::Derivative::derivative_generic(nalgebra::Const::<IN>, nalgebra::U1, i);
+            s.eps =
+                num_dual::Derivative::derivative_generic(nalgebra::Const::<IN>, nalgebra::U1, i);
         }
         let out = self.residual.residual(vars.perturb(&seed));
         let mut r = SVector::<f64, OUT>::zeros();

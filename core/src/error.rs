@@ -29,7 +29,9 @@ pub enum Error {
         keys: Vec<Key>,
     },
     /// A noise model whose dimension differs from the residual's.
-    #[error("factor {factor} on {keys:?}: the noise model has dimension {noise}, the residual {residual}")]
+    #[error(
+        "factor {factor} on {keys:?}: the noise model has dimension {noise}, the residual {residual}"
+    )]
     NoiseDimension {
         /// The factor's name.
         factor: String,
@@ -41,7 +43,9 @@ pub enum Error {
         residual: usize,
     },
     /// A factor whose variables' tangent dimensions do not add up to what it declares.
-    #[error("factor {factor} on {keys:?}: its variables have {found} tangent dimensions in all, it differentiates {expected}")]
+    #[error(
+        "factor {factor} on {keys:?}: its variables have {found} tangent dimensions in all, it differentiates {expected}"
+    )]
     FactorDimension {
         /// The factor's name.
         factor: String,

@@ -21,7 +21,11 @@ impl Key {
     /// The key of symbol `symbol` (ASCII; others are replaced by `?`) and `index`
     /// (its low 56 bits).
     pub const fn new(symbol: char, index: u64) -> Self {
-        let s = if symbol.is_ascii() { symbol as u64 } else { b'?' as u64 };
+        let s = if symbol.is_ascii() {
+            symbol as u64
+        } else {
+            b'?' as u64
+        };
         Key((s << INDEX_BITS) | (index & INDEX_MASK))
     }
 

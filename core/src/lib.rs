@@ -41,13 +41,14 @@ pub use autodiff::{AutoDiff, Dual, Residual, VarTuple};
 pub use error::Error;
 pub use factor::Factor;
 pub use key::{Key, symbols};
+pub use linearize::Evaluation;
 pub use marginals::Marginals;
 pub use noise::{NoiseError, NoiseModel};
-pub use numeric::{JacobianCheck, check_jacobians, numeric_jacobian, NumericDiff};
+pub use numeric::{JacobianCheck, NumericDiff, check_jacobians, numeric_jacobian};
 pub use optimizer::{
     Dogleg, GaussNewton, IterationRecord, LevenbergMarquardt, Observer, Options, Summary,
     Termination,
 };
 pub use problem::{FactorId, GaugeWarning, Problem};
 pub use robust::{RobustKernel, RobustMode};
-pub use values::{Values, Variable};
+pub use values::{Values, Variable, downcast};

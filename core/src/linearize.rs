@@ -40,9 +40,9 @@ struct Layout {
     jac_base: Vec<usize>,
 }
 
-/// The result of a linearisation or an evaluation.
+/// The cost of a problem at some values.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub(crate) struct Evaluation {
+pub struct Evaluation {
     /// ½ Σ ρ(sᵢ).
     pub cost: f64,
     /// Σ sᵢ, the unrobustified χ² of the whitened residuals.
@@ -402,7 +402,11 @@ fn evaluate_one(
     if !r.iter().all(|v| v.is_finite()) {
         return Err(non_finite("residual"));
     }
-    if has_j && !j.as_deref().is_some_and(|j| j.iter().all(|v| v.is_finite())) {
+    if has_j
+        && !j
+            .as_deref()
+            .is_some_and(|j| j.iter().all(|v| v.is_finite()))
+    {
         return Err(non_finite("Jacobian"));
     }
     entry.noise.whiten(r);

@@ -16,7 +16,9 @@ pub enum NoiseError {
         cols: usize,
     },
     /// A matrix that is not symmetric.
-    #[error("the {what} matrix is not symmetric (entries ({row}, {col}) and ({col}, {row}) differ by {difference:e})")]
+    #[error(
+        "the {what} matrix is not symmetric (entries ({row}, {col}) and ({col}, {row}) differ by {difference:e})"
+    )]
     NotSymmetric {
         /// "information" or "covariance".
         what: &'static str,
@@ -54,7 +56,10 @@ pub enum NoiseError {
 #[derive(Clone, Debug, PartialEq)]
 enum Kind {
     Unit(usize),
-    Isotropic { dim: usize, inv_sigma: f64 },
+    Isotropic {
+        dim: usize,
+        inv_sigma: f64,
+    },
     Diagonal(Vec<f64>),
     /// Upper-triangular R with RᵀR = Ω.
     Full(DMatrix<f64>),
@@ -266,7 +271,9 @@ mod tests {
         NoiseModel::from_sigmas(&[0.5, 4.0]).unwrap().whiten(&mut w);
         assert_eq!(w, [2.0, 0.5]);
         let mut w = [1.0, 2.0];
-        NoiseModel::from_diagonal_information(&[4.0, 0.25]).unwrap().whiten(&mut w);
+        NoiseModel::from_diagonal_information(&[4.0, 0.25])
+            .unwrap()
+            .whiten(&mut w);
         assert_eq!(w, [2.0, 1.0]);
         let mut w = [1.0, 2.0];
         NoiseModel::isotropic(2, 0.1).unwrap().whiten(&mut w);

@@ -278,7 +278,11 @@ impl<'a> Run<'a> {
 
     fn linearize(&mut self) -> Result<Evaluation, Error> {
         let t = Instant::now();
-        let (structure, problem, mode) = (&mut self.structure, &*self.problem, self.options.robust_mode);
+        let (structure, problem, mode) = (
+            &mut self.structure,
+            &*self.problem,
+            self.options.robust_mode,
+        );
         let e = Self::in_pool(&self.pool, || structure.linearize(problem, mode))?;
         self.lin_seconds += t.elapsed().as_secs_f64();
         Ok(e)
@@ -302,7 +306,11 @@ impl<'a> Run<'a> {
         let t = Instant::now();
         let mut candidate = self.problem.values.clone();
         self.structure.retract(&mut candidate, delta);
-        let (structure, problem, mode) = (&mut self.structure, &*self.problem, self.options.robust_mode);
+        let (structure, problem, mode) = (
+            &mut self.structure,
+            &*self.problem,
+            self.options.robust_mode,
+        );
         let e = Self::in_pool(&self.pool, || structure.evaluate(problem, &candidate, mode));
         self.lin_seconds += t.elapsed().as_secs_f64();
         match e {
@@ -316,13 +324,22 @@ impl<'a> Run<'a> {
     fn predicted(&self, delta: &[f64]) -> f64 {
         let mut hd = vec![0.0; delta.len()];
         self.structure.h.mul_vec(delta, &mut hd);
-        let gd: f64 = self.structure.gradient.iter().zip(delta).map(|(a, b)| a * b).sum();
+        let gd: f64 = self
+            .structure
+            .gradient
+            .iter()
+            .zip(delta)
+            .map(|(a, b)| a * b)
+            .sum();
         let dhd: f64 = hd.iter().zip(delta).map(|(a, b)| a * b).sum();
         -(gd + 0.5 * dhd)
     }
 
     fn gradient_norm(&self) -> f64 {
-        self.structure.gradient.iter().fold(0.0, |m, v| m.max(v.abs()))
+        self.structure
+            .gradient
+            .iter()
+            .fold(0.0, |m, v| m.max(v.abs()))
     }
 
     fn step_small(&self, delta: &[f64]) -> bool {
@@ -367,7 +384,8 @@ impl<'a> Run<'a> {
 
     fn indefinite(&self, e: LinearSolverError) -> Error {
         match e {
-            LinearSolverError::NotPositiveDefinite { column } | LinearSolverError::Singular { column } => {
+            LinearSolverError::NotPositiveDefinite { column }
+            | LinearSolverError::Singular { column } => {
                 match self.structure.key_of_column(column) {
                     Some(key) => Error::Indefinite { key, source: e },
                     None => Error::LinearSolver(e),
@@ -398,7 +416,10 @@ impl<'a> Run<'a> {
             residuals: (self.problem.num_factors(), s.num_residuals()),
             total_seconds: self.start.elapsed().as_secs_f64(),
         };
-        (summary, (self.problem.uid, self.problem.revision, self.structure))
+        (
+            summary,
+            (self.problem.uid, self.problem.revision, self.structure),
+        )
     }
 
     /// Takes back the lin/solve seconds accumulated since the last record.
@@ -559,9 +580,16 @@ impl LevenbergMarquardt {
         let n = run.structure.h.n;
         let diag_of = |run: &Run<'_>| -> Vec<f64> {
             let h = &run.structure.h;
-            h.diag.iter().map(|&p| h.values[p].clamp(1e-6, 1e32)).collect()
+            h.diag
+                .iter()
+                .map(|&p| h.values[p].clamp(1e-6, 1e32))
+                .collect()
         };
-        let mut scale = if marquardt_scaling { diag_of(run) } else { vec![1.0; n] };
+        let mut scale = if marquardt_scaling {
+            diag_of(run)
+        } else {
+            vec![1.0; n]
+        };
         let mut lambda = if marquardt_scaling {
             initial_lambda
         } else {
@@ -672,7 +700,11 @@ impl Dogleg {
     /// step and the scaling D, with the seconds the solves took.
     fn steps(run: &mut Run<'_>) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>, f64), Error> {
         let h = &run.structure.h;
-        let d2: Vec<f64> = h.diag.iter().map(|&p| h.values[p].clamp(1e-6, 1e32)).collect();
+        let d2: Vec<f64> = h
+            .diag
+            .iter()
+            .map(|&p| h.values[p].clamp(1e-6, 1e32))
+            .collect();
         let mut mu = 0.0;
         let mut seconds = 0.0;
         let gn = loop {
@@ -721,7 +753,13 @@ impl Dogleg {
             let Some((gn, cauchy, scale)) = steps.as_ref() else {
                 unreachable!("computed above")
             };
-            let scaled = |v: &[f64]| v.iter().zip(scale).map(|(a, d)| (a * d).powi(2)).sum::<f64>().sqrt();
+            let scaled = |v: &[f64]| {
+                v.iter()
+                    .zip(scale)
+                    .map(|(a, d)| (a * d).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            };
             let (gn_norm, sd_norm) = (scaled(gn), scaled(cauchy));
             let delta: Vec<f64> = if gn_norm <= radius {
                 gn.clone()
@@ -730,12 +768,21 @@ impl Dogleg {
             } else {
                 // β with ‖a + β(b − a)‖ = Δ, a = D δ_sd, b = D δ_gn.
                 let a: Vec<f64> = cauchy.iter().zip(scale).map(|(v, d)| v * d).collect();
-                let ba: Vec<f64> = gn.iter().zip(cauchy).zip(scale).map(|((g, c), d)| (g - c) * d).collect();
+                let ba: Vec<f64> = gn
+                    .iter()
+                    .zip(cauchy)
+                    .zip(scale)
+                    .map(|((g, c), d)| (g - c) * d)
+                    .collect();
                 let c: f64 = a.iter().zip(&ba).map(|(x, y)| x * y).sum();
                 let bb: f64 = ba.iter().map(|v| v * v).sum();
                 let aa: f64 = a.iter().map(|v| v * v).sum();
                 let beta = (-c + (c * c + bb * (radius * radius - aa)).max(0.0).sqrt()) / bb;
-                cauchy.iter().zip(gn).map(|(c, g)| c + beta * (g - c)).collect()
+                cauchy
+                    .iter()
+                    .zip(gn)
+                    .map(|(c, g)| c + beta * (g - c))
+                    .collect()
             };
             let step_norm = norm(&delta);
             if run.step_small(&delta) {

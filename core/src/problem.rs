@@ -9,8 +9,9 @@ use sextant_manifolds::Manifold;
 use crate::error::Error;
 use crate::factor::Factor;
 use crate::key::Key;
+use crate::linearize::{Evaluation, Structure};
 use crate::noise::NoiseModel;
-use crate::robust::RobustKernel;
+use crate::robust::{RobustKernel, RobustMode};
 use crate::values::{Values, Variable};
 
 /// The handle of a factor in a [`Problem`]; stays valid until the factor is removed.
@@ -118,7 +119,10 @@ impl Problem {
         self.constant.remove(&key);
         let mut removed = 0;
         for slot in &mut self.factors {
-            if slot.as_ref().is_some_and(|e| e.factor.keys().contains(&key)) {
+            if slot
+                .as_ref()
+                .is_some_and(|e| e.factor.keys().contains(&key))
+            {
                 *slot = None;
                 removed += 1;
             }
@@ -266,6 +270,12 @@ impl Problem {
     pub fn set_values(&mut self, values: Values) {
         self.values = values;
         self.revision += 1;
+    }
+
+    /// The cost ½Σρ and the χ² Σ‖Rr‖² at the current values.
+    pub fn evaluate(&self, mode: RobustMode) -> Result<Evaluation, Error> {
+        let mut structure = Structure::new(self, false)?;
+        structure.evaluate(self, &self.values, mode)
     }
 
     pub(crate) fn entry(&self, id: FactorId) -> Option<&Entry> {

@@ -69,7 +69,11 @@ mod tests {
     struct Cauchy;
     impl RobustKernel for Cauchy {
         fn evaluate(&self, s: f64) -> [f64; 3] {
-            [(1.0 + s).ln(), 1.0 / (1.0 + s), -1.0 / ((1.0 + s) * (1.0 + s))]
+            [
+                (1.0 + s).ln(),
+                1.0 / (1.0 + s),
+                -1.0 / ((1.0 + s) * (1.0 + s)),
+            ]
         }
     }
 

@@ -66,13 +66,16 @@ impl Clone for Box<dyn Variable> {
     }
 }
 
-/// Downcasts a variable, with an error naming the key and both types on a mismatch.
-pub(crate) fn downcast<'a, M: 'static>(key: Key, v: &'a dyn Variable) -> Result<&'a M, Error> {
-    v.as_any().downcast_ref::<M>().ok_or_else(|| Error::WrongType {
-        key,
-        expected: core::any::type_name::<M>(),
-        found: v.type_name(),
-    })
+/// Downcasts a variable, with an error naming the key and both types on a mismatch: what a
+/// hand-written [`Factor`](crate::Factor) calls on each of its variables.
+pub fn downcast<'a, M: 'static>(key: Key, v: &'a dyn Variable) -> Result<&'a M, Error> {
+    v.as_any()
+        .downcast_ref::<M>()
+        .ok_or_else(|| Error::WrongType {
+            key,
+            expected: core::any::type_name::<M>(),
+            found: v.type_name(),
+        })
 }
 
 /// A heterogeneous map from [`Key`]s to variables, in insertion order.
@@ -186,7 +189,10 @@ impl Values {
 
     /// (key, variable) pairs in storage order.
     pub fn iter(&self) -> impl Iterator<Item = (Key, &dyn Variable)> {
-        self.keys.iter().copied().zip(self.vars.iter().map(|v| v.as_ref()))
+        self.keys
+            .iter()
+            .copied()
+            .zip(self.vars.iter().map(|v| v.as_ref()))
     }
 
     /// The storage position of `key`.
@@ -222,14 +228,24 @@ mod tests {
         assert!(matches!(v.get::<Se2>(X(7)), Err(Error::MissingKey(k)) if k == X(7)));
         let err = v.get::<Se2>(L(0)).unwrap_err().to_string();
         assert!(err.contains("l0") && err.contains("Se2"), "{err}");
-        v.get_mut::<Se2>(X(1)).unwrap().clone_from(&Se2::new(5.0, 0.0, 0.0));
+        v.get_mut::<Se2>(X(1))
+            .unwrap()
+            .clone_from(&Se2::new(5.0, 0.0, 0.0));
         assert!(v.remove(X(0)).is_some());
         assert_eq!(v.get::<Se2>(X(1)).unwrap().translation().x, 5.0);
         assert_eq!(v.get::<Vector2<f64>>(L(0)).unwrap().y, 4.0);
         assert_eq!(v.keys().len(), 2);
         let mut d = [0.0; 3];
-        assert!(v.get_dyn(X(1)).unwrap().local(&Se2::new(5.0, 0.0, 0.0), &mut d));
+        assert!(
+            v.get_dyn(X(1))
+                .unwrap()
+                .local(&Se2::new(5.0, 0.0, 0.0), &mut d)
+        );
         assert_eq!(d, [0.0; 3]);
-        assert!(!v.get_dyn(X(1)).unwrap().local(&Vector2::new(0.0, 0.0), &mut d));
+        assert!(
+            !v.get_dyn(X(1))
+                .unwrap()
+                .local(&Vector2::new(0.0, 0.0), &mut d)
+        );
     }
 }

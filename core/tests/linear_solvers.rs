@@ -1,5 +1,8 @@
 //! Checks every linear solver against dense nalgebra solves on random sparse systems.
 
+// clippy's allow-unwrap-in-tests covers only `#[test]` functions, not the shared helpers.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use faer::Par;
 use nalgebra::{DMatrix, DVector};
 use sextant_core::linear::{
@@ -384,7 +387,9 @@ fn refactorisation_on_the_same_pattern_without_reanalysis() {
         for (k, p) in problems.iter().enumerate() {
             let damping = vec![0.1 * k as f64; n];
             let mut x = vec![0.0; n];
-            solver.solve(&p.system(), None, &damping, &b, &mut x).unwrap();
+            solver
+                .solve(&p.system(), None, &damping, &b, &mut x)
+                .unwrap();
             let err = rel_err(&x, &reference(p, &damping, &b));
             assert!(err < 1e-9, "{name}, values {k}: relative error {err:e}");
         }
@@ -478,9 +483,15 @@ fn invalid_custom_orderings_are_rejected() {
     let short: Vec<usize> = (0..n - 1).collect();
     for perm in [duplicate, out_of_range, short] {
         let result = SparseCholesky::new(Ordering::Custom(perm.clone())).analyze(&s, None);
-        assert!(matches!(result, Err(LinearSolverError::Invalid(_))), "{result:?}");
+        assert!(
+            matches!(result, Err(LinearSolverError::Invalid(_))),
+            "{result:?}"
+        );
         let result = SparseLdlt::new(Ordering::Custom(perm)).analyze(&s, None);
-        assert!(matches!(result, Err(LinearSolverError::Invalid(_))), "{result:?}");
+        assert!(
+            matches!(result, Err(LinearSolverError::Invalid(_))),
+            "{result:?}"
+        );
     }
 }
 
@@ -663,7 +674,8 @@ fn qr_matches_the_normal_equations() {
     for d in [none, &zeros[..], &damping[..]] {
         let mut x = vec![0.0; n];
         // rhs is ignored: pass garbage to prove it.
-        qr.solve(&h, Some(&j), d, &vec![f64::NAN; n], &mut x).unwrap();
+        qr.solve(&h, Some(&j), d, &vec![f64::NAN; n], &mut x)
+            .unwrap();
         let err = rel_err(&x, &normal_equations(&a, &r, d));
         assert!(err < 1e-9, "damping {d:?}: relative error {err:e}");
     }
@@ -766,7 +778,13 @@ fn qr_reports_a_rank_deficient_jacobian() {
     );
     // Damping regularises it.
     assert_eq!(
-        qr.solve(&SparseSystem::default(), Some(&j), &vec![1e-3; n], &[], &mut x),
+        qr.solve(
+            &SparseSystem::default(),
+            Some(&j),
+            &vec![1e-3; n],
+            &[],
+            &mut x
+        ),
         Ok(())
     );
 }
@@ -812,7 +830,10 @@ fn pcg_reports_non_convergence() {
             residual,
         }) => {
             assert_eq!(iterations, 1);
-            assert!(residual > 1e-9 && residual.is_finite(), "residual {residual}");
+            assert!(
+                residual > 1e-9 && residual.is_finite(),
+                "residual {residual}"
+            );
         }
         other => panic!("expected NotConverged, got {other:?}"),
     }

@@ -13,8 +13,8 @@ use sextant_core::linear::{
 };
 use sextant_core::symbols::{C, X};
 use sextant_core::{
-    AutoDiff, Dogleg, Error, GaussNewton, Key, LevenbergMarquardt, Marginals, NoiseModel,
-    Options, Problem, Residual, RobustKernel, Termination, check_jacobians,
+    AutoDiff, Dogleg, Error, GaussNewton, Key, LevenbergMarquardt, Marginals, NoiseModel, Options,
+    Problem, Residual, RobustKernel, Termination, check_jacobians,
 };
 use sextant_manifolds::{LieGroup, Manifold, Real, Se2, So3, lit};
 
@@ -64,7 +64,9 @@ impl Residual<3, 1> for Row {
 
 fn linear_problem() -> (Problem, DMatrix<f64>, DVector<f64>, Vec<f64>) {
     let m = 12;
-    let a = DMatrix::from_fn(m, 3, |i, j| ((i * 7 + j * 3) as f64 * 0.37).sin() + if i % 3 == j { 2.0 } else { 0.0 });
+    let a = DMatrix::from_fn(m, 3, |i, j| {
+        ((i * 7 + j * 3) as f64 * 0.37).sin() + if i % 3 == j { 2.0 } else { 0.0 }
+    });
     let b = DVector::from_fn(m, |i, _| (i as f64 * 0.9).cos() * 3.0);
     let sigmas: Vec<f64> = (0..m).map(|i| 0.5 + 0.1 * i as f64).collect();
     let mut p = Problem::new();
@@ -74,8 +76,11 @@ fn linear_problem() -> (Problem, DMatrix<f64>, DVector<f64>, Vec<f64>) {
             a: Vector3::new(a[(i, 0)], a[(i, 1)], a[(i, 2)]),
             b: b[i],
         };
-        p.add_factor(AutoDiff::new([X(0)], row), NoiseModel::isotropic(1, sigmas[i]).unwrap())
-            .unwrap();
+        p.add_factor(
+            AutoDiff::new([X(0)], row),
+            NoiseModel::isotropic(1, sigmas[i]).unwrap(),
+        )
+        .unwrap();
     }
     (p, a, b, sigmas)
 }
@@ -83,9 +88,16 @@ fn linear_problem() -> (Problem, DMatrix<f64>, DVector<f64>, Vec<f64>) {
 #[test]
 fn linear_least_squares_matches_the_closed_form() {
     let (_, a, b, sigmas) = linear_problem();
-    let w = DMatrix::from_diagonal(&DVector::from_iterator(sigmas.len(), sigmas.iter().map(|s| 1.0 / (s * s))));
+    let w = DMatrix::from_diagonal(&DVector::from_iterator(
+        sigmas.len(),
+        sigmas.iter().map(|s| 1.0 / (s * s)),
+    ));
     let normal = a.transpose() * &w * &a;
-    let x_star = normal.clone().cholesky().unwrap().solve(&(a.transpose() * &w * &b));
+    let x_star = normal
+        .clone()
+        .cholesky()
+        .unwrap()
+        .solve(&(a.transpose() * &w * &b));
     all_optimizers(
         || linear_problem().0,
         |name, p| {
@@ -116,7 +128,8 @@ fn rosenbrock() {
         || {
             let mut p = Problem::new();
             p.add_variable(X(0), Vector2::new(-1.2, 1.0));
-            p.add_factor(AutoDiff::new([X(0)], Rosenbrock), NoiseModel::unit(2)).unwrap();
+            p.add_factor(AutoDiff::new([X(0)], Rosenbrock), NoiseModel::unit(2))
+                .unwrap();
             p
         },
         |name, p| {
@@ -145,7 +158,8 @@ impl Residual<4, 4> for Powell {
 fn powell_problem() -> Problem {
     let mut p = Problem::new();
     p.add_variable(X(0), Vector4::new(3.0, -1.0, 0.0, 1.0));
-    p.add_factor(AutoDiff::new([X(0)], Powell), NoiseModel::unit(4)).unwrap();
+    p.add_factor(AutoDiff::new([X(0)], Powell), NoiseModel::unit(4))
+        .unwrap();
     p
 }
 
@@ -155,7 +169,9 @@ fn powell_singular_function() {
     options.function_tolerance = 1e-14;
     options.max_iterations = 500;
     let mut lm = powell_problem();
-    LevenbergMarquardt::new(options.clone()).optimize(&mut lm).unwrap();
+    LevenbergMarquardt::new(options.clone())
+        .optimize(&mut lm)
+        .unwrap();
     let mut dl = powell_problem();
     Dogleg::new(options).optimize(&mut dl).unwrap();
     for (name, p) in [("LM", lm), ("dogleg", dl)] {
@@ -189,15 +205,22 @@ fn curve_fitting_recovers_the_curve() {
         p.add_variable(C(1), Vector1::new(0.0));
         for i in 0..50 {
             let x = i as f64 * 0.1;
-            let f = ExpPoint { x, y: (0.3 * x + 0.1).exp() };
-            p.add_factor(AutoDiff::new([C(0), C(1)], f), NoiseModel::unit(1)).unwrap();
+            let f = ExpPoint {
+                x,
+                y: (0.3 * x + 0.1).exp(),
+            };
+            p.add_factor(AutoDiff::new([C(0), C(1)], f), NoiseModel::unit(1))
+                .unwrap();
         }
         p
     };
     all_optimizers(make, |name, p| {
         let m = p.values().get::<Vector1<f64>>(C(0)).unwrap().x;
         let c = p.values().get::<Vector1<f64>>(C(1)).unwrap().x;
-        assert!((m - 0.3).abs() < 1e-8 && (c - 0.1).abs() < 1e-8, "{name}: {m} {c}");
+        assert!(
+            (m - 0.3).abs() < 1e-8 && (c - 0.1).abs() < 1e-8,
+            "{name}: {m} {c}"
+        );
     });
 }
 
@@ -223,13 +246,21 @@ fn so3_rotation_averaging_recovers_the_truth() {
     let truth: Vec<So3> = (0..n)
         .map(|i| {
             let t = i as f64;
-            So3::exp(&Vector3::new((t * 0.7).sin() * 2.0, (t * 1.3).cos(), t * 0.4 - 2.0))
+            So3::exp(&Vector3::new(
+                (t * 0.7).sin() * 2.0,
+                (t * 1.3).cos(),
+                t * 0.4 - 2.0,
+            ))
         })
         .collect();
     let mut p = Problem::new();
     for (i, r) in truth.iter().enumerate() {
         let d = i as f64;
-        let guess = if i == 0 { *r } else { r.plus(&Vector3::new(0.2 * d.sin(), -0.25, 0.1 * d.cos())) };
+        let guess = if i == 0 {
+            *r
+        } else {
+            r.plus(&Vector3::new(0.2 * d.sin(), -0.25, 0.1 * d.cos()))
+        };
         p.add_variable(X(i as u64), guess);
     }
     for i in 0..n {
@@ -253,8 +284,18 @@ fn so3_rotation_averaging_recovers_the_truth() {
 
 /// The dense information matrix JᵀJ assembled from every factor's whitened Jacobian.
 fn dense_information(p: &Problem, keys: &[Key]) -> DMatrix<f64> {
-    let dims: Vec<usize> = keys.iter().map(|&k| p.values().get_dyn(k).unwrap().tangent_dim()).collect();
-    let offsets: Vec<usize> = dims.iter().scan(0, |acc, d| { let o = *acc; *acc += d; Some(o) }).collect();
+    let dims: Vec<usize> = keys
+        .iter()
+        .map(|&k| p.values().get_dyn(k).unwrap().tangent_dim())
+        .collect();
+    let offsets: Vec<usize> = dims
+        .iter()
+        .scan(0, |acc, d| {
+            let o = *acc;
+            *acc += d;
+            Some(o)
+        })
+        .collect();
     let n: usize = dims.iter().sum();
     let mut h = DMatrix::zeros(n, n);
     for id in p.factor_ids() {
@@ -294,7 +335,10 @@ fn marginals_match_the_dense_inverse() {
     let idx: Vec<usize> = (21..24).chain(3..6).collect();
     let expected = DMatrix::from_fn(6, 6, |i, j| cov[(idx[i], idx[j])]);
     assert!((joint - expected).amax() < 1e-10 * cov.amax());
-    assert!(matches!(m.covariance(Key::new('x', 0)), Err(Error::NotOptimised(_))));
+    assert!(matches!(
+        m.covariance(Key::new('x', 0)),
+        Err(Error::NotOptimised(_))
+    ));
 }
 
 #[test]
@@ -306,7 +350,13 @@ fn autodiff_matches_the_analytic_jacobian() {
     }
     let a = Se2::new(1.0, 2.0, 0.4);
     let b = Se2::new(-0.5, 1.0, 2.9);
-    let f = AutoDiff::new([X(0), X(1)], BetweenSe2 { z: Se2::new(0.3, 0.1, -0.2), analytic: true });
+    let f = AutoDiff::new(
+        [X(0), X(1)],
+        BetweenSe2 {
+            z: Se2::new(0.3, 0.1, -0.2),
+            analytic: true,
+        },
+    );
     let (r_dual, j_dual) = f.dual_jacobian(&(a, b));
     let (r_an, j_an) = f.inner().analytic(&(a, b)).unwrap();
     assert!((r_dual - r_an).norm() < 1e-14);
@@ -323,7 +373,10 @@ fn results_do_not_depend_on_the_thread_count() {
         let poses: Vec<[f64; 3]> = (0..40)
             .map(|i| p.values().get::<Se2>(Key::new('x', i)).unwrap().to_xyt())
             .collect();
-        (s.iterations.iter().map(|r| r.cost).collect::<Vec<_>>(), poses)
+        (
+            s.iterations.iter().map(|r| r.cost).collect::<Vec<_>>(),
+            poses,
+        )
     };
     assert_eq!(run(1), run(2));
 }
@@ -341,9 +394,13 @@ impl Residual<1, 1> for Sqrt {
 fn non_finite_residuals_name_the_factor() {
     let mut p = Problem::new();
     p.add_variable(X(4), Vector1::new(-1.0));
-    p.add_factor(AutoDiff::new([X(4)], Sqrt), NoiseModel::unit(1)).unwrap();
+    p.add_factor(AutoDiff::new([X(4)], Sqrt), NoiseModel::unit(1))
+        .unwrap();
     let err = LevenbergMarquardt::default().optimize(&mut p).unwrap_err();
-    assert!(matches!(&err, Error::NonFinite { keys, what: "residual", .. } if keys == &vec![X(4)]), "{err}");
+    assert!(
+        matches!(&err, Error::NonFinite { keys, what: "residual", .. } if keys == &vec![X(4)]),
+        "{err}"
+    );
     assert!(err.to_string().contains("Sqrt"), "{err}");
 }
 
@@ -361,9 +418,16 @@ fn gauge_freedom_is_reported_and_damped() {
     assert!(s.final_cost < 1e-12, "{s}");
     let x0 = *p.values().get::<Se2>(Key::new('x', 0)).unwrap();
     let x5 = *p.values().get::<Se2>(Key::new('x', 5)).unwrap();
-    let rel = x0.inverse().compose(&x5).minus(&truth[0].inverse().compose(&truth[5]));
+    let rel = x0
+        .inverse()
+        .compose(&x5)
+        .minus(&truth[0].inverse().compose(&truth[5]));
     assert!(rel.norm() < 1e-7);
-    p.add_factor(AutoDiff::new([Key::new('x', 0)], PriorSe2 { z: truth[0] }), NoiseModel::unit(3)).unwrap();
+    p.add_factor(
+        AutoDiff::new([Key::new('x', 0)], PriorSe2 { z: truth[0] }),
+        NoiseModel::unit(3),
+    )
+    .unwrap();
     assert!(p.gauge_warnings().is_empty());
 }
 
@@ -376,18 +440,46 @@ fn problem_bookkeeping() {
     // a constant variable stays put; an unobserved one too
     let s = LevenbergMarquardt::default().optimize(&mut p).unwrap();
     assert_eq!(*p.values().get::<Se2>(Key::new('x', 0)).unwrap(), truth[0]);
-    assert_eq!(p.values().get::<Vector2<f64>>(Key::new('y', 0)).unwrap().x, 1.0);
+    assert_eq!(
+        p.values().get::<Vector2<f64>>(Key::new('y', 0)).unwrap().x,
+        1.0
+    );
     assert_eq!(s.variables.0, 7);
     let removed = p.remove_variable(Key::new('x', 3)).unwrap();
     assert_eq!(removed, 2);
     assert_eq!(p.num_factors(), 10 - 2 - 1 + 1 - 0);
-    let bad = AutoDiff::new([X(9), X(9)], BetweenSe2 { z: truth[0], analytic: true });
-    assert!(matches!(p.add_factor(bad, NoiseModel::unit(3)), Err(Error::InvalidKeys { .. })));
+    let bad = AutoDiff::new(
+        [X(9), X(9)],
+        BetweenSe2 {
+            z: truth[0],
+            analytic: true,
+        },
+    );
+    assert!(matches!(
+        p.add_factor(bad, NoiseModel::unit(3)),
+        Err(Error::InvalidKeys { .. })
+    ));
     let f = AutoDiff::new([Key::new('x', 1)], PriorSe2 { z: truth[1] });
-    assert!(matches!(p.add_factor(f, NoiseModel::unit(2)), Err(Error::NoiseDimension { noise: 2, residual: 3, .. })));
-    let missing = AutoDiff::new([Key::new('x', 1), Key::new('x', 3)], BetweenSe2 { z: truth[0], analytic: true });
+    assert!(matches!(
+        p.add_factor(f, NoiseModel::unit(2)),
+        Err(Error::NoiseDimension {
+            noise: 2,
+            residual: 3,
+            ..
+        })
+    ));
+    let missing = AutoDiff::new(
+        [Key::new('x', 1), Key::new('x', 3)],
+        BetweenSe2 {
+            z: truth[0],
+            analytic: true,
+        },
+    );
     p.add_factor(missing, NoiseModel::unit(3)).unwrap();
-    assert!(matches!(LevenbergMarquardt::default().optimize(&mut p), Err(Error::MissingKey(_))));
+    assert!(matches!(
+        LevenbergMarquardt::default().optimize(&mut p),
+        Err(Error::MissingKey(_))
+    ));
 }
 
 #[test]
@@ -413,7 +505,11 @@ fn observer_sees_every_iteration_and_can_stop() {
 struct Cauchy;
 impl RobustKernel for Cauchy {
     fn evaluate(&self, s: f64) -> [f64; 3] {
-        [(1.0 + s).ln(), 1.0 / (1.0 + s), -1.0 / ((1.0 + s) * (1.0 + s))]
+        [
+            (1.0 + s).ln(),
+            1.0 / (1.0 + s),
+            -1.0 / ((1.0 + s) * (1.0 + s)),
+        ]
     }
 }
 
@@ -421,15 +517,35 @@ impl RobustKernel for Cauchy {
 fn a_robust_kernel_rejects_an_outlier() {
     let (mut p, truth) = pose_graph(16, true);
     // a false loop closure 3 m and 90° off
-    let z = truth[2].inverse().compose(&truth[11]).compose(&Se2::new(3.0, 0.0, 1.57));
-    let f = AutoDiff::new([Key::new('x', 2), Key::new('x', 11)], BetweenSe2 { z, analytic: true });
+    let z = truth[2]
+        .inverse()
+        .compose(&truth[11])
+        .compose(&Se2::new(3.0, 0.0, 1.57));
+    let f = AutoDiff::new(
+        [Key::new('x', 2), Key::new('x', 11)],
+        BetweenSe2 { z, analytic: true },
+    );
     let noise = NoiseModel::from_sigmas(&[0.1, 0.1, 0.05]).unwrap();
     let id = p.add_robust_factor(f, noise, Arc::new(Cauchy)).unwrap();
     let s = LevenbergMarquardt::default().optimize(&mut p).unwrap();
-    let err = |p: &Problem| (0..16).map(|i| p.values().get::<Se2>(Key::new('x', i)).unwrap().minus(&truth[i as usize]).norm()).fold(0.0, f64::max);
+    let err = |p: &Problem| {
+        (0..16)
+            .map(|i| {
+                p.values()
+                    .get::<Se2>(Key::new('x', i))
+                    .unwrap()
+                    .minus(&truth[i as usize])
+                    .norm()
+            })
+            .fold(0.0, f64::max)
+    };
     let robust_err = err(&p);
     p.set_kernel(id, None).unwrap();
     LevenbergMarquardt::default().optimize(&mut p).unwrap();
     assert!(robust_err < 0.05, "robust error {robust_err}: {s}");
-    assert!(err(&p) > 5.0 * robust_err, "L2 error {} vs {robust_err}", err(&p));
+    assert!(
+        err(&p) > 5.0 * robust_err,
+        "L2 error {} vs {robust_err}",
+        err(&p)
+    );
 }

@@ -2,7 +2,7 @@
 //! Jacobian, and its implementation for the additive group Rⁿ.
 
 use core::fmt::Debug;
-use core::ops::{Mul, Neg};
+use core::ops::{Index, Mul, Neg};
 
 use nalgebra::{SMatrix, SVector};
 use num_traits::One;
@@ -37,7 +37,8 @@ pub trait LieGroup: Manifold {
         + PartialEq
         + One
         + Mul<Output = Self::Jacobian>
-        + Neg<Output = Self::Jacobian>;
+        + Neg<Output = Self::Jacobian>
+        + Index<(usize, usize), Output = Self::Scalar>;
     /// A point the group acts on (for Rⁿ, SE(n) and SO(n): a vector of n coordinates).
     type Point: Copy + Debug + PartialEq;
     /// The Jacobian of the action with respect to the group element (point dim × DIM).

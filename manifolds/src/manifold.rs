@@ -102,6 +102,21 @@ pub trait Manifold: Clone + Debug + Send + Sync + 'static {
     fn minus(&self, other: &Self) -> Self::Tangent;
     /// The same point over the scalar `U`; a dual number gets zero derivative parts.
     fn cast<U: Real>(&self) -> Self::Alias<U>;
+    /// ∂((self ⊕ δ) ⊖ other)/∂δ at δ = 0, written column-major (dim × dim) into `out`:
+    /// the identity for vector spaces, J_r⁻¹(self ⊖ other) for Lie groups (Ceres' `Manifold`
+    /// asks for the same, as `MinusJacobian`).
+    fn minus_jacobian(&self, other: &Self, out: &mut [Self::Scalar]);
+}
+
+/// Writes the n × n identity, column-major, into `out`.
+pub(crate) fn write_identity<T: Real>(n: usize, out: &mut [T]) {
+    for (i, v) in out.iter_mut().enumerate() {
+        *v = if i % (n + 1) == 0 {
+            T::one()
+        } else {
+            T::zero()
+        };
+    }
 }
 
 /// Casts a scalar between two [`Real`] types through its `f64` value.
@@ -133,6 +148,9 @@ impl<T: Real, const N: usize> Manifold for SVector<T, N> {
     fn cast<U: Real>(&self) -> SVector<U, N> {
         self.map(cast_scalar)
     }
+    fn minus_jacobian(&self, _other: &Self, out: &mut [T]) {
+        write_identity(N, out);
+    }
 }
 
 /// The Euclidean space Rⁿ with a dimension chosen at run time (`DIM` is `None`).
@@ -162,5 +180,8 @@ impl<T: Real> Manifold for DVector<T> {
     #[inline]
     fn cast<U: Real>(&self) -> DVector<U> {
         self.map(cast_scalar)
+    }
+    fn minus_jacobian(&self, _other: &Self, out: &mut [T]) {
+        write_identity(self.len(), out);
     }
 }

@@ -107,6 +107,10 @@ impl<T: Real> Manifold for Se2<T> {
             translation: self.translation.map(cast_scalar),
         }
     }
+    fn minus_jacobian(&self, other: &Self, out: &mut [T]) {
+        let j = Self::right_jacobian_inverse(&self.minus(other));
+        out.copy_from_slice(j.as_slice());
+    }
 }
 
 impl<T: Real> LieGroup for Se2<T> {

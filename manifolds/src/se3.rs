@@ -116,6 +116,10 @@ impl<T: Real> Manifold for Se3<T> {
             translation: self.translation.map(cast_scalar),
         }
     }
+    fn minus_jacobian(&self, other: &Self, out: &mut [T]) {
+        let j = Self::right_jacobian_inverse(&self.minus(other));
+        out.copy_from_slice(j.as_slice());
+    }
 }
 
 impl<T: Real> LieGroup for Se3<T> {

@@ -103,6 +103,10 @@ impl<T: Real> Manifold for So2<T> {
             sin: cast_scalar(self.sin),
         }
     }
+    fn minus_jacobian(&self, other: &Self, out: &mut [T]) {
+        let j = Self::right_jacobian_inverse(&self.minus(other));
+        out.copy_from_slice(j.as_slice());
+    }
 }
 
 impl<T: Real> LieGroup for So2<T> {

@@ -105,6 +105,10 @@ impl<T: Real> Manifold for So3<T> {
             )),
         }
     }
+    fn minus_jacobian(&self, other: &Self, out: &mut [T]) {
+        let j = Self::right_jacobian_inverse(&self.minus(other));
+        out.copy_from_slice(j.as_slice());
+    }
 }
 
 impl<T: Real> LieGroup for So3<T> {

@@ -131,6 +131,14 @@ where
     let nmy = numeric_jacobian(n, |d| coords::<G>(&(y.plus(&t(d)).minus(&x) - m.clone())));
     let nmx = numeric_jacobian(n, |d| coords::<G>(&(y.minus(&x.plus(&t(d))) - m.clone())));
     assert_close(&jmy.to_d(), &nmy, tol, "minus / y");
+    let mut mj = vec![0.0; n * n];
+    y.minus_jacobian(&x, &mut mj);
+    assert_close(
+        &DMatrix::from_column_slice(n, n, &mj),
+        &nmy,
+        tol,
+        "Manifold::minus_jacobian",
+    );
     assert_close(&jmx.to_d(), &nmx, tol, "minus / x");
 
     let (q, jax, jap) = x.act_with_jacobians(&p);
@@ -263,6 +271,12 @@ fn dynamic_vectors_are_a_manifold() {
     assert_eq!(<DVector<f64> as Manifold>::DIM, None);
     assert_eq!(x.dim(), 4);
     assert_eq!(x.plus(&d).minus(&x), d);
+    let mut j = vec![0.0; 16];
+    x.minus_jacobian(&d, &mut j);
+    assert_eq!(
+        DMatrix::from_column_slice(4, 4, &j),
+        DMatrix::identity(4, 4)
+    );
     let c: DVector<f32> = Manifold::cast(&x);
     assert_eq!(c[3], 4.0_f32);
 }

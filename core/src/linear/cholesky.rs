@@ -10,8 +10,8 @@ use faer::linalg::cholesky::llt::factor::{LltError, LltRegularization};
 use faer::perm::PermRef;
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::{
-    CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky, SymmetricOrdering,
-    factorize_symbolic_cholesky,
+    CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky, SymbolicCholeskyRaw,
+    SymmetricOrdering, factorize_symbolic_cholesky,
 };
 use faer::sparse::{FaerError, SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
@@ -223,7 +223,9 @@ impl SymbolicFactor {
 
     fn scratch_req(&self, symbolic: &SymbolicCholesky<usize>, rhs_cols: usize) -> StackReq {
         let factor = match self.kind {
-            Kind::Llt => symbolic.factorize_numeric_llt_scratch::<f64>(self.par, Default::default()),
+            Kind::Llt => {
+                symbolic.factorize_numeric_llt_scratch::<f64>(self.par, Default::default())
+            }
             Kind::Ldlt => {
                 symbolic.factorize_numeric_ldlt_scratch::<f64>(self.par, Default::default())
             }
@@ -246,18 +248,24 @@ impl SymbolicFactor {
         self.factored = false;
         check_system(h)?;
         let n = h.n;
-        let pattern = SymbolicSparseColMat::new_checked(
-            n,
-            n,
-            h.col_ptr.clone(),
-            None,
-            h.row_idx.clone(),
-        );
+        let pattern =
+            SymbolicSparseColMat::new_checked(n, n, h.col_ptr.clone(), None, h.row_idx.clone());
+        // faer 0.24's symbolic phase with `SymmetricOrdering::Identity` reads a lower
+        // triangle as if it were the upper one (wrong elimination tree, then an index panic
+        // in the numeric phase), so the identity goes through the permuted path instead.
+        let identity: Vec<usize>;
+        let perm = match ordering {
+            Ordering::Amd => None,
+            Ordering::Identity => {
+                identity = (0..n).collect();
+                Some(&identity)
+            }
+            Ordering::Custom(perm) => Some(perm),
+        };
         let inv;
-        let ord = match ordering {
-            Ordering::Amd => SymmetricOrdering::Amd,
-            Ordering::Identity => SymmetricOrdering::Identity,
-            Ordering::Custom(perm) => {
+        let ord = match perm {
+            None => SymmetricOrdering::Amd,
+            Some(perm) => {
                 inv = inverse_permutation(perm, n)?;
                 SymmetricOrdering::Custom(PermRef::new_checked(perm, &inv, n))
             }
@@ -309,12 +317,21 @@ impl SymbolicFactor {
         }
         let a = SparseColMatRef::new(pattern.as_ref(), &self.damped);
         let stack = MemStack::new(&mut self.mem);
-        // Explicit regularisation off: LM handles indefiniteness by raising its damping, which
-        // it can only do when the failure is reported.
-        let original = |index: usize| match symbolic.perm() {
-            Some(perm) => perm.arrays().0[index],
-            None => index,
+        let original = |index: usize| {
+            // faer 0.24 reports the failing pivot one-based from its simplicial kernel and
+            // zero-based from its supernodal (dense) one, both in the permuted numbering.
+            let permuted = match symbolic.raw() {
+                SymbolicCholeskyRaw::Simplicial(_) => index.saturating_sub(1),
+                SymbolicCholeskyRaw::Supernodal(_) => index,
+            };
+            let permuted = permuted.min(pattern.ncols().saturating_sub(1));
+            match symbolic.perm() {
+                Some(perm) => perm.arrays().0[permuted],
+                None => permuted,
+            }
         };
+        // faer's dynamic regularisation stays off (the defaults): LM handles indefiniteness
+        // by raising its damping, which it can only do when the failure is reported.
         match self.kind {
             Kind::Llt => symbolic
                 .factorize_numeric_llt::<f64>(
@@ -343,9 +360,11 @@ impl SymbolicFactor {
                     Default::default(),
                 )
                 .map(|_| ())
-                .map_err(|LdltError::ZeroPivot { index }| LinearSolverError::Singular {
-                    column: original(index),
-                })?,
+                .map_err(
+                    |LdltError::ZeroPivot { index }| LinearSolverError::Singular {
+                        column: original(index),
+                    },
+                )?,
         }
         self.factored = true;
         Ok(())
@@ -377,10 +396,18 @@ impl SymbolicFactor {
         let rhs = MatMut::from_column_major_slice_mut(rhs, n, ncols);
         let stack = MemStack::new(&mut self.mem);
         match self.kind {
-            Kind::Llt => LltRef::new(symbolic, &self.l_values)
-                .solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
-            Kind::Ldlt => LdltRef::new(symbolic, &self.l_values)
-                .solve_in_place_with_conj(Conj::No, rhs, self.par, stack),
+            Kind::Llt => LltRef::new(symbolic, &self.l_values).solve_in_place_with_conj(
+                Conj::No,
+                rhs,
+                self.par,
+                stack,
+            ),
+            Kind::Ldlt => LdltRef::new(symbolic, &self.l_values).solve_in_place_with_conj(
+                Conj::No,
+                rhs,
+                self.par,
+                stack,
+            ),
         }
         Ok(())
     }
@@ -388,7 +415,6 @@ impl SymbolicFactor {
     /// Whether faer chose its supernodal variant in the last analysis.
     #[cfg(test)]
     pub(super) fn is_supernodal(&self) -> Option<bool> {
-        use faer::sparse::linalg::cholesky::SymbolicCholeskyRaw;
         self.symbolic
             .as_ref()
             .map(|s| matches!(s.raw(), SymbolicCholeskyRaw::Supernodal(_)))
@@ -561,8 +587,8 @@ mod tests {
     /// relative to a supernode and then offset; check the mapping there too.
     #[test]
     fn supernodal_not_positive_definite_maps_column() {
-        let n = 80;
-        for k in [0, 17, 79] {
+        let n = 160;
+        for k in [0, 17, 101, 159] {
             let mut a = diagonally_dominant_dense(n);
             a[k][k] = -1e3;
             let h = dense_lower(&a);
@@ -577,8 +603,29 @@ mod tests {
     }
 
     #[test]
+    fn supernodal_zero_pivot_maps_column() {
+        let n = 160;
+        let k = 42;
+        let mut a = diagonally_dominant_dense(n);
+        for (i, row) in a.iter_mut().enumerate() {
+            row[k] = 0.0;
+            if i == k {
+                row.fill(0.0);
+            }
+        }
+        let h = dense_lower(&a);
+        let mut s = SymbolicFactor::new(Kind::Ldlt);
+        s.analyze(&h, &Ordering::Amd).unwrap();
+        assert_eq!(s.is_supernodal(), Some(true));
+        assert_eq!(
+            s.factorize(&h, &[]),
+            Err(LinearSolverError::Singular { column: k })
+        );
+    }
+
+    #[test]
     fn tridiagonal_is_simplicial_and_solves() {
-        let n = 30;
+        let n: usize = 30;
         let a: Vec<Vec<f64>> = (0..n)
             .map(|i| {
                 (0..n)

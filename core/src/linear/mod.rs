@@ -91,7 +91,9 @@ pub enum LinearSolverError {
         column: usize,
     },
     /// An iterative solver stopped before reaching its tolerance.
-    #[error("conjugate gradients did not converge: relative residual {residual:e} after {iterations} iterations")]
+    #[error(
+        "conjugate gradients did not converge: relative residual {residual:e} after {iterations} iterations"
+    )]
     NotConverged {
         /// Iterations taken.
         iterations: usize,

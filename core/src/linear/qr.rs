@@ -234,11 +234,9 @@ impl LinearSolver for SparseQr {
                 damping[c]
             )));
         }
-        let aug_col_ptr = augmented.col_ptr();
-        for c in 0..n {
-            let (src, dst) = (j.col_ptr[c], aug_col_ptr[c]);
-            let len = j.col_ptr[c + 1] - src;
-            self.augmented_values[dst..dst + len].copy_from_slice(&j.values[src..src + len]);
+        for (c, (src, &dst)) in j.col_ptr.windows(2).zip(augmented.col_ptr()).enumerate() {
+            let len = src[1] - src[0];
+            self.augmented_values[dst..dst + len].copy_from_slice(&j.values[src[0]..src[1]]);
             self.augmented_values[dst + len] = damping.get(c).map_or(0.0, |d| d.sqrt());
         }
         for (b, r) in self.rhs.iter_mut().zip(&j.residual) {

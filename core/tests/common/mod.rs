@@ -24,7 +24,8 @@ impl Residual<6, 3> for BetweenSe2 {
         let (ab, j_ab_ai, j_ab_b) = ai.compose_with_jacobians(b);
         let (e, j_e, _) = ab.minus_with_jacobians(&self.z);
         let mut j = SMatrix::<f64, 3, 6>::zeros();
-        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&(j_e * j_ab_ai * j_ai));
+        j.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&(j_e * j_ab_ai * j_ai));
         j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(j_e * j_ab_b));
         Some((e, j))
     }
@@ -66,8 +67,15 @@ pub fn pose_graph(n: usize, analytic: bool) -> (Problem, Vec<Se2>) {
     let mut p = Problem::new();
     for (i, x) in truth.iter().enumerate() {
         let d = i as f64;
-        let noise = Vector3::new(0.3 * (d * 1.3).sin(), -0.2 * (d * 0.7).cos(), 0.15 * (d * 2.1).sin());
-        p.add_variable(Key::new('x', i as u64), if i == 0 { *x } else { x.plus(&noise) });
+        let noise = Vector3::new(
+            0.3 * (d * 1.3).sin(),
+            -0.2 * (d * 0.7).cos(),
+            0.15 * (d * 2.1).sin(),
+        );
+        p.add_variable(
+            Key::new('x', i as u64),
+            if i == 0 { *x } else { x.plus(&noise) },
+        );
     }
     let mut edge = |i: usize, j: usize| {
         let z = truth[i].inverse().compose(&truth[j]);

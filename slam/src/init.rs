@@ -1,0 +1,425 @@
+//! Initial guesses: from the file, by composing measurements along a spanning tree, or by the
+//! chordal relaxation of the rotations followed by linear least squares for the translations.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
+
+use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2, Vector3};
+use sextant_core::{AutoDiff, GaussNewton, Key, NoiseModel, Options, Problem, Residual};
+use sextant_manifolds::{LieGroup, Real, Se2, Se3, So2, So3, lit};
+
+use crate::SlamError;
+use crate::graph::{Measurement, PoseGraph, Vertex};
+
+/// How the optimiser's starting point is chosen.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Initialization {
+    /// The vertices of the file (a spanning tree when the file has none).
+    #[default]
+    File,
+    /// Compose the measurements along a spanning tree from the anchor, odometry first.
+    Odometry,
+    /// Chordal relaxation of the rotations (Carlone, Tron, Daniilidis & Dellaert 2015,
+    /// "Initialization techniques for 3D SLAM", ICRA), then the translations by linear least
+    /// squares with the rotations fixed.
+    Chordal,
+}
+
+/// A pose of either dimension.
+#[derive(Clone, Copy, Debug)]
+enum Pose {
+    Two(Se2),
+    Three(Se3),
+}
+
+impl Pose {
+    fn compose(&self, z: &Measurement, forward: bool) -> Option<Pose> {
+        match (self, z) {
+            (Pose::Two(x), Measurement::Se2(z)) => Some(Pose::Two(x.compose(&if forward {
+                *z
+            } else {
+                z.inverse()
+            }))),
+            (Pose::Three(x), Measurement::Se3(z)) => Some(Pose::Three(x.compose(&if forward {
+                *z
+            } else {
+                z.inverse()
+            }))),
+            _ => None,
+        }
+    }
+    fn vertex(self) -> Vertex {
+        match self {
+            Pose::Two(x) => Vertex::Se2(x),
+            Pose::Three(x) => Vertex::Se3(x),
+        }
+    }
+}
+
+fn is_pose_edge(z: &Measurement) -> bool {
+    matches!(z, Measurement::Se2(_) | Measurement::Se3(_))
+}
+
+/// The pose ids of the graph: its pose vertices, or the endpoints of its pose edges.
+fn pose_ids(graph: &PoseGraph) -> BTreeSet<u64> {
+    let mut ids: BTreeSet<u64> = graph
+        .vertices
+        .iter()
+        .filter(|(_, v)| matches!(v, Vertex::Se2(_) | Vertex::Se3(_)))
+        .map(|(id, _)| *id)
+        .collect();
+    for e in graph.edges.iter().filter(|e| is_pose_edge(&e.measurement)) {
+        ids.insert(e.from);
+        ids.insert(e.to);
+    }
+    ids
+}
+
+fn identity_like(graph: &PoseGraph) -> Pose {
+    if graph.is_3d() {
+        Pose::Three(Se3::identity())
+    } else {
+        Pose::Two(Se2::identity())
+    }
+}
+
+fn given_pose(graph: &PoseGraph, id: u64) -> Option<Pose> {
+    match graph.vertices.get(&id) {
+        Some(Vertex::Se2(x)) => Some(Pose::Two(*x)),
+        Some(Vertex::Se3(x)) => Some(Pose::Three(*x)),
+        _ => None,
+    }
+}
+
+/// The anchor: the first fixed pose, else the smallest pose id.
+pub fn anchor(graph: &PoseGraph) -> Option<u64> {
+    let poses = pose_ids(graph);
+    graph
+        .fixed
+        .iter()
+        .find(|id| poses.contains(id))
+        .or_else(|| poses.iter().next())
+        .copied()
+}
+
+/// Poses composed along a spanning tree grown from the anchor by a 0-1 breadth-first search
+/// in which odometry edges (j = i + 1) cost 0 and loop closures 1, so the odometry chain is
+/// followed first. Components the anchor does not reach start at the identity at their
+/// smallest id. Points are placed by their first observation.
+pub fn spanning_tree(graph: &PoseGraph) -> Result<BTreeMap<u64, Vertex>, SlamError> {
+    let ids = pose_ids(graph);
+    let mut adjacent: HashMap<u64, Vec<usize>> = HashMap::new();
+    for (k, e) in graph.edges.iter().enumerate() {
+        if is_pose_edge(&e.measurement) {
+            adjacent.entry(e.from).or_default().push(k);
+            adjacent.entry(e.to).or_default().push(k);
+        }
+    }
+    let mut poses: BTreeMap<u64, Pose> = BTreeMap::new();
+    let roots = anchor(graph).into_iter().chain(ids.iter().copied());
+    for root in roots {
+        if poses.contains_key(&root) {
+            continue;
+        }
+        let start = given_pose(graph, root).unwrap_or_else(|| identity_like(graph));
+        if !poses.is_empty() {
+            log::warn!("pose {root} is not connected to the anchor; it starts a new component");
+        }
+        poses.insert(root, start);
+        let mut queue = VecDeque::from([root]);
+        let mut done = BTreeSet::new();
+        while let Some(cur) = queue.pop_front() {
+            if !done.insert(cur) {
+                continue;
+            }
+            let x = poses[&cur];
+            for &k in adjacent.get(&cur).map(Vec::as_slice).unwrap_or(&[]) {
+                let e = &graph.edges[k];
+                let (next, forward) = if e.from == cur {
+                    (e.to, true)
+                } else {
+                    (e.from, false)
+                };
+                if done.contains(&next) {
+                    continue;
+                }
+                let odometry = e.to == e.from + 1;
+                let better = !poses.contains_key(&next) || odometry;
+                if better {
+                    let Some(y) = x.compose(&e.measurement, forward) else {
+                        return Err(SlamError::Graph {
+                            message: format!("line {}: an edge joins a 2D and a 3D pose", e.line),
+                        });
+                    };
+                    poses.insert(next, y);
+                }
+                if odometry {
+                    queue.push_front(next);
+                } else {
+                    queue.push_back(next);
+                }
+            }
+        }
+    }
+    Ok(with_points(
+        graph,
+        poses.into_iter().map(|(id, p)| (id, p.vertex())).collect(),
+    ))
+}
+
+/// Adds every point vertex, at the file's value or at its first observation.
+fn with_points(graph: &PoseGraph, mut out: BTreeMap<u64, Vertex>) -> BTreeMap<u64, Vertex> {
+    for e in &graph.edges {
+        if out.contains_key(&e.to) {
+            continue;
+        }
+        let given = graph.vertices.get(&e.to).copied();
+        let placed = match (&e.measurement, out.get(&e.from)) {
+            (Measurement::Point2(z), Some(Vertex::Se2(x))) => Some(Vertex::Point2(x.act(z))),
+            (Measurement::Point3(z), Some(Vertex::Se3(x))) => Some(Vertex::Point3(x.act(z))),
+            _ => None,
+        };
+        if let Some(v) = given.or(placed) {
+            out.insert(e.to, v);
+        }
+    }
+    out
+}
+
+/// The file's vertices, completed by a spanning tree when some are missing.
+pub fn from_file(graph: &PoseGraph) -> Result<BTreeMap<u64, Vertex>, SlamError> {
+    let ids = pose_ids(graph);
+    if ids.iter().all(|id| graph.vertices.contains_key(id)) {
+        return Ok(with_points(graph, graph.vertices.clone()));
+    }
+    spanning_tree(graph)
+}
+
+/// vec(R_j) − vec(R_i Z) over 3×3 matrices relaxed to R⁹ (column-major).
+struct ChordalRotation3 {
+    z: Matrix3<f64>,
+}
+
+impl Residual<18, 9> for ChordalRotation3 {
+    type Vars = (SVector<f64, 9>, SVector<f64, 9>);
+    fn residual<T: Real>(&self, (ri, rj): (SVector<T, 9>, SVector<T, 9>)) -> SVector<T, 9> {
+        let a = SMatrix::<T, 3, 3>::from_column_slice(ri.as_slice());
+        let b = SMatrix::<T, 3, 3>::from_column_slice(rj.as_slice());
+        let d = b - a * self.z.map(lit::<T>);
+        SVector::from_column_slice(d.as_slice())
+    }
+}
+
+/// (c_j, s_j) − (c_i, s_i)·(c_z, s_z) as complex numbers: SO(2) relaxed to R².
+struct ChordalRotation2 {
+    z: Vector2<f64>,
+}
+
+impl Residual<4, 2> for ChordalRotation2 {
+    type Vars = (Vector2<f64>, Vector2<f64>);
+    fn residual<T: Real>(&self, (a, b): (Vector2<T>, Vector2<T>)) -> SVector<T, 2> {
+        let (c, s) = (lit::<T>(self.z.x), lit::<T>(self.z.y));
+        Vector2::new(b.x - (a.x * c - a.y * s), b.y - (a.x * s + a.y * c))
+    }
+}
+
+/// t_j − t_i − R_i t_z with the rotation R_i fixed.
+struct Translation<const N: usize> {
+    rotated: SVector<f64, N>,
+}
+
+impl Residual<6, 3> for Translation<3> {
+    type Vars = (Vector3<f64>, Vector3<f64>);
+    fn residual<T: Real>(&self, (a, b): (Vector3<T>, Vector3<T>)) -> SVector<T, 3> {
+        b - a - self.rotated.map(lit::<T>)
+    }
+}
+
+impl Residual<4, 2> for Translation<2> {
+    type Vars = (Vector2<f64>, Vector2<f64>);
+    fn residual<T: Real>(&self, (a, b): (Vector2<T>, Vector2<T>)) -> SVector<T, 2> {
+        b - a - self.rotated.map(lit::<T>)
+    }
+}
+
+/// Solves a linear least-squares problem: Gauss-Newton converges in one step.
+fn solve_linear(problem: &mut Problem) -> Result<(), SlamError> {
+    let mut options = Options::default();
+    options.max_iterations = 3;
+    GaussNewton::new(options).optimize(problem)?;
+    Ok(())
+}
+
+/// The nearest rotation to M in the Frobenius norm, U diag(1, 1, det(UVᵀ)) Vᵀ.
+fn project_so3(m: &Matrix3<f64>) -> So3 {
+    let svd = m.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return So3::identity();
+    };
+    let d = (u * vt).determinant().signum();
+    let r = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt;
+    So3::from(nalgebra::Rotation3::from_matrix_unchecked(r))
+}
+
+/// The mean rotational information of an edge, the weight of its chordal residual.
+fn rotation_weight(info: &nalgebra::DMatrix<f64>, three_d: bool) -> f64 {
+    let (start, n) = if three_d { (3, 3) } else { (2, 1) };
+    let w: f64 = (start..start + n).map(|i| info[(i, i)]).sum::<f64>() / n as f64;
+    if w.is_finite() && w > 0.0 { w } else { 1.0 }
+}
+
+/// Chordal initialisation: rotations first, then translations, then points.
+pub fn chordal(graph: &PoseGraph) -> Result<BTreeMap<u64, Vertex>, SlamError> {
+    let three_d = graph.is_3d();
+    let ids = pose_ids(graph);
+    let Some(root) = anchor(graph) else {
+        return Ok(BTreeMap::new());
+    };
+    let root_pose = given_pose(graph, root).unwrap_or_else(|| identity_like(graph));
+    let key = |id: u64| Key::new('r', id);
+    let pose_edges = || graph.edges.iter().filter(|e| is_pose_edge(&e.measurement));
+    // 1. rotations, relaxed
+    let mut rot = Problem::new();
+    for &id in &ids {
+        match root_pose {
+            Pose::Three(x) if id == root => rot.add_variable(
+                key(id),
+                SVector::<f64, 9>::from_column_slice(x.rotation().matrix().as_slice()),
+            ),
+            Pose::Three(_) => rot.add_variable(
+                key(id),
+                SVector::<f64, 9>::from_column_slice(Matrix3::<f64>::identity().as_slice()),
+            ),
+            Pose::Two(x) if id == root => rot.add_variable(
+                key(id),
+                Vector2::new(x.rotation().cos(), x.rotation().sin()),
+            ),
+            Pose::Two(_) => rot.add_variable(key(id), Vector2::new(1.0, 0.0)),
+        }
+    }
+    for e in pose_edges() {
+        let w = rotation_weight(&e.information, three_d).sqrt();
+        let (i, j) = (key(e.from), key(e.to));
+        let id = match &e.measurement {
+            Measurement::Se3(z) => rot.add_factor(
+                AutoDiff::new(
+                    [i, j],
+                    ChordalRotation3 {
+                        z: z.rotation().matrix(),
+                    },
+                ),
+                NoiseModel::isotropic(9, 1.0 / w)?,
+            ),
+            Measurement::Se2(z) => rot.add_factor(
+                AutoDiff::new(
+                    [i, j],
+                    ChordalRotation2 {
+                        z: Vector2::new(z.rotation().cos(), z.rotation().sin()),
+                    },
+                ),
+                NoiseModel::isotropic(2, 1.0 / w)?,
+            ),
+            _ => continue,
+        };
+        id?;
+    }
+    rot.set_constant(key(root), true)?;
+    solve_linear(&mut rot)?;
+    // 2. translations with the projected rotations fixed
+    let mut rotations2: BTreeMap<u64, So2> = BTreeMap::new();
+    let mut rotations3: BTreeMap<u64, So3> = BTreeMap::new();
+    for &id in &ids {
+        if three_d {
+            let v = rot.values().get::<SVector<f64, 9>>(key(id))?;
+            rotations3.insert(id, project_so3(&Matrix3::from_column_slice(v.as_slice())));
+        } else {
+            let v = rot.values().get::<Vector2<f64>>(key(id))?;
+            rotations2.insert(
+                id,
+                So2::try_from_cos_sin(v.x, v.y).unwrap_or_else(So2::identity),
+            );
+        }
+    }
+    let tkey = |id: u64| Key::new('t', id);
+    let mut tr = Problem::new();
+    for &id in &ids {
+        match root_pose {
+            Pose::Three(x) => tr.add_variable(
+                tkey(id),
+                if id == root {
+                    *x.translation()
+                } else {
+                    Vector3::zeros()
+                },
+            ),
+            Pose::Two(x) => tr.add_variable(
+                tkey(id),
+                if id == root {
+                    *x.translation()
+                } else {
+                    Vector2::zeros()
+                },
+            ),
+        }
+    }
+    for e in pose_edges() {
+        let (i, j) = (tkey(e.from), tkey(e.to));
+        let id = match &e.measurement {
+            Measurement::Se3(z) => {
+                let info = e.information.fixed_view::<3, 3>(0, 0).into_owned();
+                let rotated = rotations3[&e.from].rotate(z.translation());
+                tr.add_factor(
+                    AutoDiff::new([i, j], Translation::<3> { rotated }),
+                    NoiseModel::from_information(nalgebra::DMatrix::from_column_slice(
+                        3,
+                        3,
+                        info.as_slice(),
+                    ))?,
+                )
+            }
+            Measurement::Se2(z) => {
+                let info: Matrix2<f64> = e.information.fixed_view::<2, 2>(0, 0).into_owned();
+                let rotated = rotations2[&e.from].rotate(z.translation());
+                tr.add_factor(
+                    AutoDiff::new([i, j], Translation::<2> { rotated }),
+                    NoiseModel::from_information(nalgebra::DMatrix::from_column_slice(
+                        2,
+                        2,
+                        info.as_slice(),
+                    ))?,
+                )
+            }
+            _ => continue,
+        };
+        id?;
+    }
+    tr.set_constant(tkey(root), true)?;
+    solve_linear(&mut tr)?;
+    let mut out = BTreeMap::new();
+    for &id in &ids {
+        let v = if three_d {
+            Vertex::Se3(Se3::from_parts(
+                rotations3[&id],
+                *tr.values().get::<Vector3<f64>>(tkey(id))?,
+            ))
+        } else {
+            Vertex::Se2(Se2::from_parts(
+                rotations2[&id],
+                *tr.values().get::<Vector2<f64>>(tkey(id))?,
+            ))
+        };
+        out.insert(id, v);
+    }
+    Ok(with_points(graph, out))
+}
+
+/// The initial values chosen by `how`.
+pub fn initial_values(
+    graph: &PoseGraph,
+    how: Initialization,
+) -> Result<BTreeMap<u64, Vertex>, SlamError> {
+    match how {
+        Initialization::File => from_file(graph),
+        Initialization::Odometry => spanning_tree(graph),
+        Initialization::Chordal => chordal(graph),
+    }
+}

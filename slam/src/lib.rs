@@ -1,0 +1,43 @@
+//! # sextant-slam
+//!
+//! Pose-graph SLAM on sextant: read a published graph, build its least-squares problem in the
+//! convention its information matrices were written for, initialise, optimise, evaluate
+//! against ground truth and draw it.
+//!
+//! | module | what |
+//! | --- | --- |
+//! | [`graph`] | the data model: vertices, edges, fixed ids |
+//! | [`io`] | g2o and TORO files, TUM/KITTI trajectories, ground-truth poses |
+//! | [`posegraph`] | graph → problem (error conventions, anchoring) and back |
+//! | [`init`] | initial guesses: file, spanning tree, chordal relaxation |
+//! | [`metrics`] | ATE and RPE with Umeyama alignment |
+//! | [`plot`] | trajectory pictures |
+//!
+//! The `sextant` program (`src/main.rs`) puts them together.
+
+pub mod graph;
+pub mod init;
+pub mod io;
+pub mod metrics;
+pub mod plot;
+pub mod posegraph;
+
+/// Everything that can go wrong in this crate.
+#[derive(Debug, thiserror::Error)]
+pub enum SlamError {
+    /// A file could not be read or written; the message names the file, line and field.
+    #[error(transparent)]
+    File(#[from] io::FileError),
+    /// The optimiser failed.
+    #[error(transparent)]
+    Core(#[from] sextant_core::Error),
+    /// A noise model could not be built.
+    #[error(transparent)]
+    Noise(#[from] sextant_core::NoiseError),
+    /// The graph is inconsistent.
+    #[error("{message}")]
+    Graph {
+        /// What is wrong, with the file and line where known.
+        message: String,
+    },
+}

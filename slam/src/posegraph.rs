@@ -1,0 +1,171 @@
+//! From a [`PoseGraph`] to a [`Problem`] and back: the factors of each record in the chosen
+//! error convention, the anchor, and the optimised vertices.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{Vector2, Vector3};
+use sextant_core::{AutoDiff, FactorId, Key, NoiseModel, Problem, RobustMode};
+use sextant_factors::{Between, G2oChart, LogChart, RelativePosition};
+use sextant_manifolds::{Se2, Se3};
+
+use crate::SlamError;
+use crate::graph::{Edge, Measurement, PoseGraph, Vertex};
+
+/// In which local coordinates a relative-pose error is measured, and so what a file's
+/// information matrices mean.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ErrorConvention {
+    /// g2o's own errors (SE(2): Δx, Δy, wrapped Δθ; SE(3): translation and quaternion vector
+    /// part with qw ≥ 0): what g2o files' information matrices are written for, and what g2o
+    /// and Ceres minimise. The default.
+    #[default]
+    G2o,
+    /// Log(z⁻¹ xᵢ⁻¹ xⱼ) with the raw information, as GTSAM minimises.
+    Lie,
+}
+
+impl ErrorConvention {
+    /// "g2o" or "lie".
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::G2o => "g2o",
+            Self::Lie => "lie",
+        }
+    }
+}
+
+/// The key of a pose vertex.
+pub fn pose_key(id: u64) -> Key {
+    Key::new('x', id)
+}
+
+/// The key of a point (landmark) vertex.
+pub fn point_key(id: u64) -> Key {
+    Key::new('l', id)
+}
+
+/// A problem built from a graph, with what is needed to map results back.
+pub struct Built {
+    /// The least-squares problem.
+    pub problem: Problem,
+    /// The edge index (in `graph.edges`) of each factor.
+    pub edge_of: BTreeMap<FactorId, usize>,
+    /// The vertex held fixed because the file fixed none (g2o does the same).
+    pub anchored: Option<u64>,
+}
+
+fn noise(edge: &Edge, path: &str) -> Result<NoiseModel, SlamError> {
+    NoiseModel::from_information(edge.information.clone()).map_err(|e| SlamError::Graph {
+        message: format!("{path}:{}: information matrix: {e}", edge.line),
+    })
+}
+
+/// Builds the problem of `graph` from the initial values `initial` (all vertices), in the
+/// convention `convention`. Fixed vertices are held constant; when there are none, the first
+/// pose is.
+pub fn build_problem(
+    graph: &PoseGraph,
+    initial: &BTreeMap<u64, Vertex>,
+    convention: ErrorConvention,
+    path: &str,
+) -> Result<Built, SlamError> {
+    let mut problem = Problem::new();
+    for (&id, v) in initial {
+        match v {
+            Vertex::Se2(x) => problem.add_variable(pose_key(id), *x),
+            Vertex::Se3(x) => problem.add_variable(pose_key(id), *x),
+            Vertex::Point2(p) => problem.add_variable(point_key(id), *p),
+            Vertex::Point3(p) => problem.add_variable(point_key(id), *p),
+        }
+    }
+    let mut edge_of = BTreeMap::new();
+    for (index, edge) in graph.edges.iter().enumerate() {
+        let (i, j) = (pose_key(edge.from), pose_key(edge.to));
+        let n = noise(edge, path)?;
+        let id = match (&edge.measurement, convention) {
+            (Measurement::Se2(z), ErrorConvention::G2o) => {
+                problem.add_factor(Between::<Se2, G2oChart>::new(i, j, *z), n)
+            }
+            (Measurement::Se2(z), ErrorConvention::Lie) => {
+                problem.add_factor(Between::<Se2, LogChart>::new(i, j, *z), n)
+            }
+            (Measurement::Se3(z), ErrorConvention::G2o) => {
+                problem.add_factor(Between::<Se3, G2oChart>::new(i, j, *z), n)
+            }
+            (Measurement::Se3(z), ErrorConvention::Lie) => {
+                problem.add_factor(Between::<Se3, LogChart>::new(i, j, *z), n)
+            }
+            (Measurement::Point2(z), _) => problem.add_factor(
+                AutoDiff::new([i, point_key(edge.to)], RelativePosition::<Se2>::new(*z)),
+                n,
+            ),
+            (Measurement::Point3(z), _) => problem.add_factor(
+                AutoDiff::new([i, point_key(edge.to)], RelativePosition::<Se3>::new(*z)),
+                n,
+            ),
+        }
+        .map_err(|e| SlamError::Graph {
+            message: format!("{path}:{}: {e}", edge.line),
+        })?;
+        edge_of.insert(id, index);
+    }
+    let mut anchored = None;
+    let mut any_fixed = false;
+    for &id in &graph.fixed {
+        let key = if matches!(
+            initial.get(&id),
+            Some(Vertex::Point2(_) | Vertex::Point3(_))
+        ) {
+            point_key(id)
+        } else {
+            pose_key(id)
+        };
+        if problem.set_constant(key, true).is_ok() {
+            any_fixed = true;
+        }
+    }
+    if !any_fixed {
+        let first = initial
+            .iter()
+            .find(|(_, v)| matches!(v, Vertex::Se2(_) | Vertex::Se3(_)))
+            .map(|(id, _)| *id);
+        if let Some(id) = first {
+            problem.set_constant(pose_key(id), true)?;
+            anchored = Some(id);
+        }
+    }
+    Ok(Built {
+        problem,
+        edge_of,
+        anchored,
+    })
+}
+
+/// The vertices of `problem` after optimisation, in the graph's ids.
+pub fn solution(
+    problem: &Problem,
+    like: &BTreeMap<u64, Vertex>,
+) -> Result<BTreeMap<u64, Vertex>, SlamError> {
+    let v = problem.values();
+    like.iter()
+        .map(|(&id, kind)| {
+            let out = match kind {
+                Vertex::Se2(_) => Vertex::Se2(*v.get::<Se2>(pose_key(id))?),
+                Vertex::Se3(_) => Vertex::Se3(*v.get::<Se3>(pose_key(id))?),
+                Vertex::Point2(_) => Vertex::Point2(*v.get::<Vector2<f64>>(point_key(id))?),
+                Vertex::Point3(_) => Vertex::Point3(*v.get::<Vector3<f64>>(point_key(id))?),
+            };
+            Ok((id, out))
+        })
+        .collect()
+}
+
+/// χ² = Σ eᵀΩe of `graph` at `vertices` in `convention` (not halved).
+pub fn chi2(
+    graph: &PoseGraph,
+    vertices: &BTreeMap<u64, Vertex>,
+    convention: ErrorConvention,
+) -> Result<f64, SlamError> {
+    let built = build_problem(graph, vertices, convention, "")?;
+    Ok(built.problem.evaluate(RobustMode::Triggs)?.chi2)
+}
