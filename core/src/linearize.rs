@@ -371,11 +371,13 @@ impl Structure {
         }
     }
 
-    /// Applies the step `delta` (by blocks) to `values`: x ← x ⊕ δ.
-    pub fn retract(&self, values: &mut Values, delta: &[f64]) {
+    /// out ← values ⊕ δ on the free variables, without allocating. `out` must be a copy of
+    /// `values` (same keys, types and constant variables).
+    pub fn retract_into(&self, values: &Values, delta: &[f64], out: &mut Values) {
         let offs = &self.h.block_offsets;
         for (b, &pos) in self.free.iter().enumerate() {
-            values.at_mut(pos).retract(&delta[offs[b]..offs[b + 1]]);
+            let done = out.at_mut(pos).retract_from(values.at(pos), &delta[offs[b]..offs[b + 1]]);
+            debug_assert!(done, "out is a copy of values");
         }
     }
 }

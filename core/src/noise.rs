@@ -61,8 +61,8 @@ enum Kind {
         inv_sigma: f64,
     },
     Diagonal(Vec<f64>),
-    /// Upper-triangular R with RᵀR = Ω.
-    Full(DMatrix<f64>),
+    /// Upper-triangular R with RᵀR = Ω, its rows packed: row i holds R[i, i..n].
+    Full { dim: usize, packed: Vec<f64> },
 }
 
 /// A Gaussian noise model N(0, Σ), stored as the square-root information R (RᵀR = Σ⁻¹ = Ω),
@@ -170,8 +170,11 @@ impl NoiseModel {
         let chol = information
             .cholesky()
             .ok_or(NoiseError::NotPositiveDefinite { what: WHAT })?;
+        let r = chol.l().transpose();
+        let n = r.nrows();
+        let packed = (0..n).flat_map(|i| (i..n).map(move |k| (i, k))).map(|(i, k)| r[(i, k)]).collect();
         Ok(Self {
-            kind: Kind::Full(chol.l().transpose()),
+            kind: Kind::Full { dim: n, packed },
         })
     }
 
@@ -193,7 +196,7 @@ impl NoiseModel {
         match &self.kind {
             Kind::Unit(d) | Kind::Isotropic { dim: d, .. } => *d,
             Kind::Diagonal(v) => v.len(),
-            Kind::Full(r) => r.nrows(),
+            Kind::Full { dim, .. } => *dim,
         }
     }
 
@@ -203,7 +206,16 @@ impl NoiseModel {
             Kind::Unit(d) => DMatrix::identity(*d, *d),
             Kind::Isotropic { dim, inv_sigma } => DMatrix::identity(*dim, *dim) * *inv_sigma,
             Kind::Diagonal(v) => DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(v)),
-            Kind::Full(r) => r.clone(),
+            Kind::Full { dim, packed } => {
+                let mut r = DMatrix::zeros(*dim, *dim);
+                let mut p = packed.iter();
+                for i in 0..*dim {
+                    for k in i..*dim {
+                        r[(i, k)] = p.next().copied().unwrap_or_default();
+                    }
+                }
+                r
+            }
         }
     }
 
@@ -219,18 +231,15 @@ impl NoiseModel {
             Kind::Unit(_) => {}
             Kind::Isotropic { inv_sigma, .. } => r.iter_mut().for_each(|v| *v *= inv_sigma),
             Kind::Diagonal(w) => r.iter_mut().zip(w).for_each(|(v, w)| *v *= w),
-            Kind::Full(sr) => {
+            Kind::Full { packed, .. } => {
                 // Row i of the upper-triangular R reads entries ≥ i only, so a top-down pass
                 // can overwrite r in place.
-                let m = r.len();
-                for i in 0..m {
-                    let mut acc = 0.0;
-                    for (k, rk) in r.iter().enumerate().skip(i) {
-                        acc += sr[(i, k)] * rk;
-                    }
-                    r[i] = acc;
+                let mut rest = packed.as_slice();
+                for i in 0..r.len() {
+                    let (row, tail) = rest.split_at(r.len() - i);
+                    rest = tail;
+                    r[i] = row.iter().zip(&r[i..]).map(|(a, b)| a * b).sum();
                 }
-                debug_assert_eq!(m, sr.nrows());
             }
         }
     }

@@ -208,6 +208,8 @@ struct Run<'a> {
     options: &'a Options,
     pool: Option<rayon::ThreadPool>,
     records: Vec<IterationRecord>,
+    /// Storage for x ⊕ δ, a copy of the values made once per run.
+    candidate: crate::Values,
     start: Instant,
     initial: Evaluation,
     current: Evaluation,
@@ -251,6 +253,7 @@ impl<'a> Run<'a> {
                     .map_err(|e| Error::InvalidOption(format!("num_threads = {n}: {e}")))?,
             ),
         };
+        let candidate = problem.values.clone();
         let mut run = Run {
             problem,
             structure,
@@ -259,6 +262,7 @@ impl<'a> Run<'a> {
             options: &core.options,
             pool,
             records: Vec::new(),
+            candidate,
             start,
             initial: Evaluation::default(),
             current: Evaluation::default(),
@@ -293,28 +297,36 @@ impl<'a> Run<'a> {
         let t = Instant::now();
         let rhs: Vec<f64> = self.structure.gradient.iter().map(|v| -v).collect();
         let mut x = vec![0.0; rhs.len()];
-        let s = &self.structure;
-        let r = self
-            .solver
-            .solve(&s.h, s.jacobian.as_ref(), damping, &rhs, &mut x)
-            .map(|_| x);
+        let (s, solver) = (&self.structure, &mut *self.solver);
+        // Inside the pool, so a solver that runs on rayon (faer with `Par::Rayon`) uses the
+        // optimiser's threads.
+        let r = Self::in_pool(&self.pool, || {
+            solver.solve(&s.h, s.jacobian.as_ref(), damping, &rhs, &mut x)
+        })
+        .map(|_| x);
         (r, t.elapsed().as_secs_f64())
     }
 
-    /// The values moved by δ and their cost; `Ok(None)` when the cost is not finite there.
-    fn trial(&mut self, delta: &[f64]) -> Result<Option<(crate::Values, Evaluation)>, Error> {
+    /// Sets the candidate to x ⊕ δ.
+    fn propose(&mut self, delta: &[f64]) {
+        self.structure
+            .retract_into(&self.problem.values, delta, &mut self.candidate);
+    }
+
+    /// The cost at x ⊕ δ (left in the candidate); `Ok(None)` when it is not finite there.
+    fn trial(&mut self, delta: &[f64]) -> Result<Option<Evaluation>, Error> {
         let t = Instant::now();
-        let mut candidate = self.problem.values.clone();
-        self.structure.retract(&mut candidate, delta);
-        let (structure, problem, mode) = (
+        self.propose(delta);
+        let (structure, problem, candidate, mode) = (
             &mut self.structure,
             &*self.problem,
+            &self.candidate,
             self.options.robust_mode,
         );
-        let e = Self::in_pool(&self.pool, || structure.evaluate(problem, &candidate, mode));
+        let e = Self::in_pool(&self.pool, || structure.evaluate(problem, candidate, mode));
         self.lin_seconds += t.elapsed().as_secs_f64();
         match e {
-            Ok(e) if e.cost.is_finite() => Ok(Some((candidate, e))),
+            Ok(e) if e.cost.is_finite() => Ok(Some(e)),
             Ok(_) | Err(Error::NonFinite { .. }) => Ok(None),
             Err(e) => Err(e),
         }
@@ -347,8 +359,10 @@ impl<'a> Run<'a> {
         (delta.iter().map(|v| v * v).sum::<f64>() / n).sqrt() <= self.options.parameter_tolerance
     }
 
-    fn accept(&mut self, values: crate::Values) -> Result<Evaluation, Error> {
-        self.problem.values = values;
+    /// Makes the candidate the current values (the old ones become the next candidate's
+    /// storage) and relinearises.
+    fn accept(&mut self) -> Result<Evaluation, Error> {
+        core::mem::swap(&mut self.problem.values, &mut self.candidate);
         self.current = self.linearize()?;
         Ok(self.current)
     }
@@ -510,9 +524,8 @@ impl GaussNewton {
                 return Ok(Termination::ParameterTolerance);
             }
             let old = run.current.cost;
-            let mut values = run.problem.values.clone();
-            run.structure.retract(&mut values, &delta);
-            let new = run.accept(values)?.cost;
+            run.propose(&delta);
+            let new = run.accept()?.cost;
             let record = IterationRecord {
                 iteration,
                 cost: new,
@@ -564,7 +577,7 @@ impl LevenbergMarquardt {
     pub fn new(options: Options) -> Self {
         Self {
             core: Core::new(options),
-            initial_lambda: 1e-4,
+            initial_lambda: 1e-6,
             marquardt_scaling: true,
         }
     }
@@ -624,7 +637,7 @@ impl LevenbergMarquardt {
                         return Ok(Termination::ParameterTolerance);
                     }
                     let predicted = run.predicted(&delta);
-                    run.trial(&delta)?.map(|(values, e)| (values, e, predicted))
+                    run.trial(&delta)?.map(|e| (e, predicted))
                 }
                 Err(LinearSolverError::NotPositiveDefinite { .. }) => None,
                 Err(e) => return Err(run.indefinite(e)),
@@ -632,10 +645,10 @@ impl LevenbergMarquardt {
             let old = run.current.cost;
             let mut stop = None;
             match outcome {
-                Some((values, e, predicted)) if predicted > 0.0 && old - e.cost > 0.0 => {
+                Some((e, predicted)) if predicted > 0.0 && old - e.cost > 0.0 => {
                     let rho = (old - e.cost) / predicted;
-                    let new = run.accept(values)?.cost;
-                    lambda = (lambda * (1.0 / 3.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3)))
+                    let new = run.accept()?.cost;
+                    lambda = (lambda * (1.0 / 10.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3)))
                         .max(Self::MIN_LAMBDA);
                     nu = 2.0;
                     if marquardt_scaling {
@@ -647,7 +660,7 @@ impl LevenbergMarquardt {
                     stop = run.converged(old, new);
                 }
                 other => {
-                    record.cost_change = other.map_or(0.0, |(_, e, _)| e.cost - old);
+                    record.cost_change = other.map_or(0.0, |(e, _)| e.cost - old);
                     lambda *= nu;
                     nu *= 2.0;
                     if lambda > Self::MAX_LAMBDA {
@@ -805,19 +818,19 @@ impl Dogleg {
             let mut stop = None;
             let trial = run.trial(&delta)?;
             let rho = match &trial {
-                Some((_, e)) if predicted > 0.0 => (old - e.cost) / predicted,
+                Some(e) if predicted > 0.0 => (old - e.cost) / predicted,
                 _ => -1.0,
             };
             match trial {
-                Some((values, _)) if rho > 1e-3 => {
-                    let new = run.accept(values)?.cost;
+                Some(_) if rho > 1e-3 => {
+                    let new = run.accept()?.cost;
                     steps = None;
                     record.accepted = true;
                     record.cost = new;
                     record.cost_change = new - old;
                     stop = run.converged(old, new);
                 }
-                other => record.cost_change = other.map_or(0.0, |(_, e)| e.cost - old),
+                other => record.cost_change = other.map_or(0.0, |e| e.cost - old),
             }
             if rho > 0.75 {
                 radius = radius.max(3.0 * scaled_norm).min(Self::MAX_RADIUS);

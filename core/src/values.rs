@@ -18,6 +18,9 @@ pub trait Variable: Any + Debug + Send + Sync {
     fn tangent_dim(&self) -> usize;
     /// x ← x ⊕ δ, with δ read from `delta` (length [`tangent_dim`](Variable::tangent_dim)).
     fn retract(&mut self, delta: &[f64]);
+    /// self ← base ⊕ δ without allocating; `false` (and no change) when `base` is of another
+    /// type.
+    fn retract_from(&mut self, base: &dyn Variable, delta: &[f64]) -> bool;
     /// (self ⊖ other) written into `out`; `false` when `other` is of another type.
     fn local(&self, other: &dyn Variable, out: &mut [f64]) -> bool;
     /// A boxed copy.
@@ -36,6 +39,15 @@ impl<M: Manifold<Scalar = f64>> Variable for M {
     }
     fn retract(&mut self, delta: &[f64]) {
         *self = self.plus(&M::Tangent::from_slice(delta));
+    }
+    fn retract_from(&mut self, base: &dyn Variable, delta: &[f64]) -> bool {
+        match base.as_any().downcast_ref::<M>() {
+            Some(b) => {
+                *self = b.plus(&M::Tangent::from_slice(delta));
+                true
+            }
+            None => false,
+        }
     }
     fn local(&self, other: &dyn Variable, out: &mut [f64]) -> bool {
         match other.as_any().downcast_ref::<M>() {

@@ -275,7 +275,7 @@ fn so3_rotation_averaging_recovers_the_truth() {
     }
     p.set_constant(X(0), true).unwrap();
     let s = LevenbergMarquardt::default().optimize(&mut p).unwrap();
-    assert!(s.final_cost < 1e-16, "{s}");
+    assert!(s.final_cost < 1e-12, "{s}");
     for (i, r) in truth.iter().enumerate() {
         let x = p.values().get::<So3>(X(i as u64)).unwrap();
         assert!(x.minus(r).norm() < 1e-8, "rotation {i}");

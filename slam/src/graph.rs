@@ -564,10 +564,11 @@ fn symmetrised(m: &DMatrix<f64>) -> DMatrix<f64> {
 }
 
 /// Makes `m` a usable information matrix: symmetrises it, then raises every eigenvalue below
-/// [`INFORMATION_FLOOR`] · λmax to that floor, and returns whether anything changed.
+/// the floor F = [`INFORMATION_FLOOR`] · λmax to F, and returns whether anything changed.
 ///
-/// A matrix that is already exactly symmetric with every eigenvalue at or above the floor is
-/// left untouched (bit for bit), so repairing twice changes nothing the second time. When no
+/// A matrix that is already exactly symmetric, positive definite and with every eigenvalue at
+/// least F/2 is left untouched (bit for bit); the slack absorbs the rounding of the
+/// eigen-decomposition, so repairing a repaired matrix changes nothing. When no
 /// eigenvalue is positive the floor is taken relative to the largest |λ| instead, and a zero
 /// matrix becomes `INFORMATION_FLOOR · I`: almost no information, which is what it said.
 /// Matrices that are not square, or have non-finite entries, cannot be repaired: they are left
@@ -597,7 +598,7 @@ pub fn repair_information(m: &mut DMatrix<f64>) -> bool {
         e.eigenvalues.abs().max()
     };
     let floor = INFORMATION_FLOOR * reference;
-    if e.eigenvalues.iter().all(|&l| l >= floor) && is_positive_definite(m) {
+    if e.eigenvalues.iter().all(|&l| l >= 0.5 * floor) && is_positive_definite(m) {
         return changed;
     }
     // Rebuild V Λ' Vᵀ; rounding can leave the smallest eigenvalue a hair below the floor, so

@@ -150,9 +150,13 @@ fn main() -> ExitCode {
     }
 }
 
-fn linear_solver(arg: SolverArg) -> Box<dyn LinearSolver> {
+fn linear_solver(arg: SolverArg, threads: usize) -> Box<dyn LinearSolver> {
+    let par = match threads {
+        1 => faer::Par::Seq,
+        n => faer::Par::rayon(n),
+    };
     match arg {
-        SolverArg::Cholesky => Box::new(SparseCholesky::default()),
+        SolverArg::Cholesky => Box::new(SparseCholesky::default().with_parallelism(par)),
         SolverArg::Ldlt => Box::new(SparseLdlt::default()),
         SolverArg::Qr => Box::new(SparseQr::default()),
         SolverArg::Dense => Box::new(DenseCholesky::default()),
@@ -260,7 +264,7 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
     let mut opts = Options::default();
     opts.max_iterations = args.max_iterations;
     opts.num_threads = args.threads;
-    let solver = linear_solver(args.linear_solver);
+    let solver = linear_solver(args.linear_solver, args.threads);
     eprintln!(
         "{name}: {} variables, {} factors, {} error convention",
         built.problem.num_variables(),

@@ -73,10 +73,11 @@
 //! are kept, numbers are printed with Rust's shortest round-trip representation, `FIX` lines
 //! are written, and reading a written g2o file (or 2D TORO file) gives back a graph equal to
 //! the written one bit for bit. Two caveats: SE(2) rotations are stored as (cos θ, sin θ), and
-//! the writer finds a θ ∈ (−π, π] that reproduces them exactly, which exists for every
-//! rotation read from a file with |θ| ≤ π but not necessarily for one computed in code or read
-//! as an angle beyond ±π (off by about an ulp then); 3D TORO converts quaternions to Euler
-//! angles and back, which is exact only to about 1e-15.
+//! the writer searches for a θ that reproduces them exactly, near atan2's angle and that ± 2π,
+//! ± 4π; one exists for every rotation read from a file with |θ| < 5π, but maybe not for one
+//! computed in code (then atan2's angle is written, off by about an ulp, and the next round
+//! trip is exact); and 3D TORO converts quaternions to Euler angles and back, which is exact
+//! only to about 1e-15.
 
 mod error;
 mod read;

@@ -230,7 +230,8 @@ struct Reader<'a> {
     opts: &'a ReadOptions,
     graph: PoseGraph,
     vertex_lines: HashMap<u64, usize>,
-    fix_lines: Vec<(u64, usize)>,
+    /// FIX ids with their line and position on it.
+    fix_lines: Vec<(u64, usize, usize)>,
     /// g2o `PARAMS_SE3OFFSET`: id → (offset, line).
     offsets: HashMap<u64, (Se3, usize)>,
     /// The first vertex or edge record: whether it is 3D, its line and tag.
@@ -279,7 +280,6 @@ pub(crate) fn parse(
     };
     let total = text.len() as u64;
     let mut next_report = PROGRESS_STEP;
-    let mut records = 0usize;
     for (line, end, content) in lines(text) {
         if end >= next_report {
             progress((end as u64).min(total), total);
@@ -287,10 +287,9 @@ pub(crate) fn parse(
         }
         let mut tokens = content.split_whitespace();
         let Some(tag) = tokens.next() else { continue };
-        records += 1;
         reader.record(line, tag, tokens.collect())?;
     }
-    let loaded = reader.finish(records)?;
+    let loaded = reader.finish()?;
     progress(total, total);
     Ok(loaded)
 }
@@ -491,18 +490,14 @@ impl<'a> Reader<'a> {
     fn extra_fields(&mut self, rec: &Record<'_>) {
         let n = rec.layout.len();
         if rec.fields.len() > n {
-            self.warnings.push(
-                "extra fields",
-                self.name,
-                rec.line,
+            self.warnings.push("extra fields", self.name, rec.line, {
+                let extra = rec.fields.len() - n;
                 format!(
-                    "{} has {} fields; the {} after `{}` are ignored",
+                    "{} has {n} fields; {extra} more after `{}` ignored",
                     rec.tag,
-                    n,
-                    rec.fields.len() - n,
                     rec.field_name(n.saturating_sub(1))
-                ),
-            );
+                )
+            });
         }
     }
 
@@ -613,7 +608,7 @@ impl<'a> Reader<'a> {
                     },
                 )
             })?;
-            self.fix_lines.push((id, rec.line));
+            self.fix_lines.push((id, rec.line, k));
             self.graph.fixed.insert(id);
         }
         Ok(())
@@ -721,7 +716,7 @@ impl<'a> Reader<'a> {
         )))
     }
 
-    fn finish(self, records: usize) -> Result<Loaded, FileError> {
+    fn finish(self) -> Result<Loaded, FileError> {
         let Reader {
             name,
             format,
@@ -742,7 +737,7 @@ impl<'a> Reader<'a> {
                         format: format.name(),
                         tag: tag.clone(),
                         line,
-                        count: records - fix_lines.len().min(records),
+                        count: unknown.values().map(|&(_, count)| count).sum(),
                     },
                 ));
             }
@@ -774,12 +769,12 @@ impl<'a> Reader<'a> {
         } else {
             check_edge_roles(&graph, name)?;
         }
-        for &(id, line) in &fix_lines {
+        for &(id, line, k) in &fix_lines {
             if !graph.names(id) {
                 return Err(FileError::new(
                     name,
                     line,
-                    Some("id".into()),
+                    Some(format!("id[{k}]")),
                     FileErrorKind::FixUnknown { id },
                 ));
             }

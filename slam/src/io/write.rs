@@ -30,28 +30,44 @@ impl fmt::Display for Num {
 }
 
 /// The heading to write for a rotation stored as (cos θ, sin θ): one whose `sin_cos` gives the
-/// stored pair back exactly, so a written graph reads back bit for bit. atan2 is within a few
-/// ulps of such an angle whenever one exists in (−π, π] (always, for rotations that were read
-/// from a file with |θ| ≤ π); rotations computed in code may have none, and then atan2's angle
-/// is written (off by an ulp or so).
+/// stored pair back exactly, so that a written graph reads back bit for bit.
+///
+/// atan2's angle is within a few ulps of such an angle when one exists in (−π, π]; but many
+/// rotations read as angles beyond ±π have none there (in ring.g2o, 161 of the 263 headings
+/// near 2π), so the neighbourhoods of atan2's angle ± 2π and ± 4π are searched too, where the
+/// file's own angle lies. Rotations computed in code may have no exact angle at all; then
+/// atan2's is written, off by an ulp or so.
 pub(crate) fn heading(r: &So2) -> f64 {
+    use std::f64::consts::TAU;
     let theta = r.angle();
-    let (mut up, mut down) = (theta, theta);
-    if So2::from_angle(theta) == *r {
-        return theta;
-    }
-    for _ in 0..64 {
-        up = up.next_up();
-        down = down.next_down();
-        if So2::from_angle(up) == *r {
-            return up;
+    for base in [
+        theta,
+        theta + TAU,
+        theta - TAU,
+        theta + 2.0 * TAU,
+        theta - 2.0 * TAU,
+    ] {
+        if So2::from_angle(base) == *r {
+            return base;
         }
-        if So2::from_angle(down) == *r {
-            return down;
+        let (mut up, mut down) = (base, base);
+        for _ in 0..HEADING_SEARCH_ULPS {
+            up = up.next_up();
+            down = down.next_down();
+            if So2::from_angle(up) == *r {
+                return up;
+            }
+            if So2::from_angle(down) == *r {
+                return down;
+            }
         }
     }
     theta
 }
+
+/// How many ulps either side of each candidate [`heading`] tries: atan2 and sin/cos are each
+/// within an ulp or two, and ± 2π adds the rounding of 2π itself.
+const HEADING_SEARCH_ULPS: usize = 16;
 
 fn xyt(p: &Se2) -> [f64; 3] {
     let t = p.translation();
