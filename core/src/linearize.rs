@@ -239,8 +239,8 @@ impl Structure {
         for l in &self.layouts {
             for (s, b) in l.blocks.iter().enumerate() {
                 if let Some(b) = *b {
-                    for c in offs[b]..offs[b + 1] {
-                        let start = col_ptr[c] + l.jac_base[s];
+                    for &ptr in &col_ptr[offs[b]..offs[b + 1]] {
+                        let start = ptr + l.jac_base[s];
                         for (i, r) in row_idx[start..start + l.m].iter_mut().enumerate() {
                             *r = l.r_off + i;
                         }
@@ -281,12 +281,14 @@ impl Structure {
         }
         let parts: Vec<Result<(f64, f64), Error>> = jobs
             .into_par_iter()
-            .map(|(l, r, j)| {
+            // one argument buffer per rayon job rather than an allocation per factor
+            .map_init(Vec::new, |vars: &mut Vec<&dyn Variable>, (l, r, j)| {
                 let entry = problem.factors[l.id]
                     .as_ref()
                     .ok_or(Error::MissingFactor(l.id))?;
-                let vars: Vec<&dyn Variable> = l.vars.iter().map(|&p| values.at(p)).collect();
-                evaluate_one(l.id, entry, &vars, r, jacobians.then_some(j), mode)
+                vars.clear();
+                vars.extend(l.vars.iter().map(|&p| values.at(p)));
+                evaluate_one(l.id, entry, vars, r, jacobians.then_some(j), mode)
             })
             .collect();
         let mut eval = Evaluation::default();
@@ -376,7 +378,9 @@ impl Structure {
     pub fn retract_into(&self, values: &Values, delta: &[f64], out: &mut Values) {
         let offs = &self.h.block_offsets;
         for (b, &pos) in self.free.iter().enumerate() {
-            let done = out.at_mut(pos).retract_from(values.at(pos), &delta[offs[b]..offs[b + 1]]);
+            let done = out
+                .at_mut(pos)
+                .retract_from(values.at(pos), &delta[offs[b]..offs[b + 1]]);
             debug_assert!(done, "out is a copy of values");
         }
     }

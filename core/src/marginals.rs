@@ -74,9 +74,9 @@ impl Marginals {
             rhs[j * n + c] = 1.0;
         }
         self.cholesky.solve_factored(&mut rhs, k)?;
+        // the average of the two triangles, symmetric to rounding
         Ok(DMatrix::from_fn(k, k, |i, j| {
-            let v = 0.5 * (rhs[j * n + cols[i]] + rhs[i * n + cols[j]]);
-            v
+            0.5 * (rhs[j * n + cols[i]] + rhs[i * n + cols[j]])
         }))
     }
 }

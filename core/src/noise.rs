@@ -62,7 +62,10 @@ enum Kind {
     },
     Diagonal(Vec<f64>),
     /// Upper-triangular R with RᵀR = Ω, its rows packed: row i holds R[i, i..n].
-    Full { dim: usize, packed: Vec<f64> },
+    Full {
+        dim: usize,
+        packed: Vec<f64>,
+    },
 }
 
 /// A Gaussian noise model N(0, Σ), stored as the square-root information R (RᵀR = Σ⁻¹ = Ω),
@@ -172,7 +175,10 @@ impl NoiseModel {
             .ok_or(NoiseError::NotPositiveDefinite { what: WHAT })?;
         let r = chol.l().transpose();
         let n = r.nrows();
-        let packed = (0..n).flat_map(|i| (i..n).map(move |k| (i, k))).map(|(i, k)| r[(i, k)]).collect();
+        let packed = (0..n)
+            .flat_map(|i| (i..n).map(move |k| (i, k)))
+            .map(|(i, k)| r[(i, k)])
+            .collect();
         Ok(Self {
             kind: Kind::Full { dim: n, packed },
         })

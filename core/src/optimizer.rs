@@ -679,6 +679,10 @@ impl LevenbergMarquardt {
 
 optimizer_common!(LevenbergMarquardt);
 
+/// The Gauss-Newton step, the Cauchy step, the scaling D and the solve time of one dogleg
+/// linearisation.
+type DoglegSteps = (Vec<f64>, Vec<f64>, Vec<f64>, f64);
+
 /// Powell's dogleg trust-region method (Nocedal & Wright 2006, "Numerical Optimization",
 /// §4.1), in the variables scaled by D = √diag(H) as Ceres does: the step is the Gauss-Newton
 /// step when it lies inside the trust region ‖Dδ‖ ≤ Δ, else the steepest-descent (Cauchy) step
@@ -711,7 +715,7 @@ impl Dogleg {
 
     /// The Gauss-Newton step (damped by μD² only if H is not positive definite), the Cauchy
     /// step and the scaling D, with the seconds the solves took.
-    fn steps(run: &mut Run<'_>) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>, f64), Error> {
+    fn steps(run: &mut Run<'_>) -> Result<DoglegSteps, Error> {
         let h = &run.structure.h;
         let d2: Vec<f64> = h
             .diag

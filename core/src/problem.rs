@@ -336,12 +336,11 @@ impl Problem {
             }
         }
         let mut groups: std::collections::BTreeMap<usize, (Vec<Key>, bool)> = Default::default();
-        for i in 0..n {
+        for (i, (&key, &pinned)) in self.values.keys().iter().zip(&unary).enumerate() {
             let root = find(&mut parent, i);
-            let key = self.values.keys()[i];
             let g = groups.entry(root).or_default();
             g.0.push(key);
-            g.1 |= unary[i] || self.constant.contains(&key);
+            g.1 |= pinned || self.constant.contains(&key);
         }
         let mut out: Vec<(Vec<Key>, bool)> = groups.into_values().collect();
         for (keys, _) in &mut out {

@@ -80,7 +80,7 @@ impl Clone for Box<dyn Variable> {
 
 /// Downcasts a variable, with an error naming the key and both types on a mismatch: what a
 /// hand-written [`Factor`](crate::Factor) calls on each of its variables.
-pub fn downcast<'a, M: 'static>(key: Key, v: &'a dyn Variable) -> Result<&'a M, Error> {
+pub fn downcast<M: 'static>(key: Key, v: &dyn Variable) -> Result<&M, Error> {
     v.as_any()
         .downcast_ref::<M>()
         .ok_or_else(|| Error::WrongType {

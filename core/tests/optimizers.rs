@@ -1,6 +1,7 @@
 //! The optimisers against known optima, every linear solver, marginals against the dense
 //! inverse, autodiff against analytic Jacobians, determinism across thread counts, and the
 //! errors a user must get.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
 mod common;
 
@@ -165,9 +166,11 @@ fn powell_problem() -> Problem {
 
 #[test]
 fn powell_singular_function() {
-    let mut options = Options::default();
-    options.function_tolerance = 1e-14;
-    options.max_iterations = 500;
+    let options = Options {
+        function_tolerance: 1e-14,
+        max_iterations: 500,
+        ..Options::default()
+    };
     let mut lm = powell_problem();
     LevenbergMarquardt::new(options.clone())
         .optimize(&mut lm)
@@ -367,8 +370,10 @@ fn autodiff_matches_the_analytic_jacobian() {
 fn results_do_not_depend_on_the_thread_count() {
     let run = |threads| {
         let (mut p, _) = pose_graph(40, false);
-        let mut options = Options::default();
-        options.num_threads = threads;
+        let options = Options {
+            num_threads: threads,
+            ..Options::default()
+        };
         let s = LevenbergMarquardt::new(options).optimize(&mut p).unwrap();
         let poses: Vec<[f64; 3]> = (0..40)
             .map(|i| p.values().get::<Se2>(Key::new('x', i)).unwrap().to_xyt())
@@ -447,7 +452,7 @@ fn problem_bookkeeping() {
     assert_eq!(s.variables.0, 7);
     let removed = p.remove_variable(Key::new('x', 3)).unwrap();
     assert_eq!(removed, 2);
-    assert_eq!(p.num_factors(), 10 - 2 - 1 + 1 - 0);
+    assert_eq!(p.num_factors(), 10 - 2); // the two on x3 went with it
     let bad = AutoDiff::new(
         [X(9), X(9)],
         BetweenSe2 {

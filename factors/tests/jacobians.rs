@@ -1,5 +1,6 @@
 //! Every factor's Jacobian against central differences, at generic points, at the identity and
 //! near a half turn; and the charts' coordinates against their definitions.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
 use nalgebra::{DVector, Vector2, Vector3, Vector6};
 use sextant_core::{

@@ -1,4 +1,5 @@
 //! Conversions to and from nalgebra's geometry types and g2o's pose forms.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
 use nalgebra::{
     Isometry2, Isometry3, Point2, Point3, Rotation2, Rotation3, UnitComplex, UnitQuaternion,

@@ -1,5 +1,6 @@
 //! Group axioms and analytic-vs-numeric Jacobians for every Lie group, at random points
 //! (proptest), at and near the identity, and near and at a rotation of π.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
 mod common;
 

@@ -243,8 +243,10 @@ impl Residual<4, 2> for Translation<2> {
 
 /// Solves a linear least-squares problem: Gauss-Newton converges in one step.
 fn solve_linear(problem: &mut Problem) -> Result<(), SlamError> {
-    let mut options = Options::default();
-    options.max_iterations = 3;
+    let options = Options {
+        max_iterations: 3,
+        ..Options::default()
+    };
     GaussNewton::new(options).optimize(problem)?;
     Ok(())
 }

@@ -12,6 +12,7 @@
 //! | [`init`] | initial guesses: file, spanning tree, chordal relaxation |
 //! | [`metrics`] | ATE and RPE with Umeyama alignment |
 //! | [`plot`] | trajectory pictures |
+//! | [`synthetic`] | simulated pose graphs with ground truth |
 //!
 //! The `sextant` program (`src/main.rs`) puts them together.
 
@@ -21,6 +22,7 @@ pub mod io;
 pub mod metrics;
 pub mod plot;
 pub mod posegraph;
+pub mod synthetic;
 
 /// Everything that can go wrong in this crate.
 #[derive(Debug, thiserror::Error)]

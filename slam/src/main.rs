@@ -10,7 +10,7 @@ use sextant_core::linear::{
     ConjugateGradient, DenseCholesky, LinearSolver, SparseCholesky, SparseLdlt, SparseQr,
 };
 use sextant_core::{Dogleg, GaussNewton, IterationRecord, LevenbergMarquardt, Options, Summary};
-use sextant_manifolds::{Se2, Se3, So3};
+use sextant_manifolds::Se3;
 use sextant_slam::SlamError;
 use sextant_slam::graph::{PoseGraph, Vertex};
 use sextant_slam::init::{Initialization, initial_values};
@@ -169,19 +169,26 @@ fn trajectory(vertices: &BTreeMap<u64, Vertex>) -> Vec<(u64, Se3)> {
     vertices
         .iter()
         .filter_map(|(&id, v)| match v {
-            Vertex::Se2(x) => Some((id, lift(x))),
+            Vertex::Se2(x) => Some((id, io::se2_to_se3(x))),
             Vertex::Se3(x) => Some((id, *x)),
             _ => None,
         })
         .collect()
 }
 
-fn lift(x: &Se2) -> Se3 {
-    let t = x.translation();
-    Se3::from_parts(
-        So3::from_scaled_axis(&nalgebra::Vector3::new(0.0, 0.0, x.angle())),
-        nalgebra::Vector3::new(t.x, t.y, 0.0),
-    )
+/// Reads a graph, with a progress bar on stderr for files over 4 MB.
+fn load(path: &Path, options: &ReadOptions) -> Result<io::Loaded, SlamError> {
+    let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    if size < 4 << 20 {
+        return Ok(io::read_graph(path, options)?);
+    }
+    let bar = indicatif::ProgressBar::new(size).with_style(
+        indicatif::ProgressStyle::with_template("loading {bar:40} {bytes}/{total_bytes} {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let loaded = io::read_graph_with_progress(path, options, &mut |done, _| bar.set_position(done));
+    bar.finish_and_clear();
+    Ok(loaded?)
 }
 
 /// Reads a trajectory from a g2o/TORO graph's vertices or from "x y θ" lines.
@@ -203,7 +210,7 @@ fn read_trajectory(path: &Path) -> Result<Vec<(u64, Se3)>, SlamError> {
         Ok(poses
             .iter()
             .enumerate()
-            .map(|(i, x)| (i as u64, lift(x)))
+            .map(|(i, x)| (i as u64, io::se2_to_se3(x)))
             .collect())
     }
 }
@@ -236,7 +243,7 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
     let options = ReadOptions {
         fix_information: args.fix_information,
     };
-    let loaded = io::read_graph(&args.input, &options)?;
+    let loaded = load(&args.input, &options)?;
     for w in &loaded.warnings {
         log::warn!("{w}");
     }
@@ -261,9 +268,11 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
     if let Some(id) = built.anchored {
         eprintln!("no vertex is fixed: anchoring the first pose ({id})");
     }
-    let mut opts = Options::default();
-    opts.max_iterations = args.max_iterations;
-    opts.num_threads = args.threads;
+    let opts = Options {
+        max_iterations: args.max_iterations,
+        num_threads: args.threads,
+        ..Options::default()
+    };
     let solver = linear_solver(args.linear_solver, args.threads);
     eprintln!(
         "{name}: {} variables, {} factors, {} error convention",

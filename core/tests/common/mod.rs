@@ -1,4 +1,5 @@
 //! Residuals shared by the optimiser tests.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 #![allow(dead_code)]
 
 use nalgebra::{SMatrix, SVector, Vector3};

@@ -1,12 +1,13 @@
 //! Robust curve fitting: sextant-core on a problem with no geometry in it.
 //!
-//! Fit y = exp(m x + c) to 100 points with Gaussian noise (σ = 0.2) of which about 10% are
-//! gross outliers (y pushed up by 2 to 6, as a sensor's spurious echoes would), once with the
-//! plain least-squares cost ½Σ r²/σ² and once with a Cauchy kernel ½Σ ρ(r²/σ²). The unknown
+//! Fit y = exp(m x + c) to 100 points with Gaussian noise (σ = 0.2), 10 of which are gross
+//! outliers (y pushed up by 2 to 6, as spurious echoes of a sensor would be), once with the
+//! plain least-squares cost ½Σ r²/σ² and once with a Cauchy kernel, ½Σ ρ(r²/σ²). The unknown
 //! (m, c) is one `Vector2` variable; each point is a [`Residual`] of it, differentiated by dual
 //! numbers; [`Marginals`] gives the covariance of the estimate (the Laplace approximation at the
-//! optimum, with σ taken as known). The problem and its data follow Ceres' `curve_fitting.cc`
-//! and `robust_curve_fitting.cc`.
+//! optimum, σ taken as known; with the kernel, each point's information is weighted by ρ′, so
+//! the outliers hardly count and the inliers count a little less). The problem follows Ceres'
+//! `curve_fitting.cc` and `robust_curve_fitting.cc`.
 //!
 //! `cargo run --release -p sextant-examples --bin curve_fitting`
 
@@ -22,10 +23,11 @@ use sextant_core::{AutoDiff, LevenbergMarquardt, Marginals, NoiseModel, Problem,
 use sextant_core::{RobustKernel, Summary};
 use sextant_manifolds::{Real, lit};
 
-/// The true (m, c), the noise σ and the Cauchy scale (in units of σ).
+/// The true (m, c).
 const TRUTH: [f64; 2] = [0.3, 0.1];
+/// The standard deviation of the inliers' noise.
 const SIGMA: f64 = 0.2;
-/// 2.3849 σ gives 95% of least squares' efficiency on outlier-free Gaussian data.
+/// The Cauchy scale c, in units of σ: 2.3849 gives 95% of least squares' efficiency on outlier-free Gaussian data.
 const CAUCHY_SCALE: f64 = 2.3849;
 
 /// One observation: r(m, c) = y − exp(m x + c).
@@ -42,8 +44,9 @@ impl Residual<2, 1> for ExpPoint {
     }
 }
 
-/// Cauchy's loss ρ(s) = c² log(1 + s/c²) of the squared whitened residual s. Deliberately
-/// minimal, to show the hook: the library's own kernels live in a separate crate.
+/// Cauchy's loss ρ(s) = c² log(1 + s/c²) of the squared whitened residual s, with
+/// ρ′ = 1/(1 + s/c²) and ρ″ = −1/(c² (1 + s/c²)²). Deliberately tiny, to show the hook: the
+/// library's own kernels are to come in a separate crate (`sextant-robust`).
 #[derive(Debug)]
 struct Cauchy {
     c2: f64,
@@ -57,12 +60,8 @@ impl RobustKernel for Cauchy {
 }
 
 /// `n` points on x ∈ [0, 5) with N(0, σ²) noise, `outliers` of them (chosen at random)
-/// pushed up by 2 to 6. Returns the points and which are outliers.
-fn data(
-    n: usize,
-    outliers: usize,
-    seed: u64,
-) -> Result<(Vec<ExpPoint>, Vec<bool>), Box<dyn Error>> {
+/// pushed up by 2 to 6.
+fn data(n: usize, outliers: usize, seed: u64) -> Result<Vec<ExpPoint>, Box<dyn Error>> {
     let mut rng = StdRng::seed_from_u64(seed);
     let noise = Normal::new(0.0, SIGMA)?;
     let mut points: Vec<ExpPoint> = (0..n)
@@ -72,20 +71,24 @@ fn data(
             ExpPoint { x, y }
         })
         .collect();
-    let mut bad = vec![false; n];
     for i in rand::seq::index::sample(&mut rng, n, outliers) {
         points[i].y += rng.random_range(2.0..6.0);
-        bad[i] = true;
     }
-    Ok((points, bad))
+    Ok(points)
 }
 
-/// Fits (m, c) from (0, 0); returns the estimate, its marginal standard deviations and the
-/// optimiser's summary.
-fn fit(
-    points: &[ExpPoint],
-    kernel: Option<Arc<dyn RobustKernel>>,
-) -> Result<(Vector2<f64>, Vector2<f64>, Summary), Box<dyn Error>> {
+/// An estimate of (m, c).
+struct Fit {
+    /// (m̂, ĉ).
+    estimate: Vector2<f64>,
+    /// Their marginal standard deviations.
+    sd: Vector2<f64>,
+    /// How the optimiser went.
+    summary: Summary,
+}
+
+/// Fits (m, c) from (0, 0), with `kernel` on every point if given.
+fn fit(points: &[ExpPoint], kernel: Option<Arc<dyn RobustKernel>>) -> Result<Fit, Box<dyn Error>> {
     let mut problem = Problem::new();
     problem.add_variable(P(0), Vector2::new(0.0, 0.0));
     for point in points {
@@ -96,12 +99,16 @@ fn fit(
     let estimate = *problem.values().get::<Vector2<f64>>(P(0))?;
     let covariance = Marginals::new(&problem)?.covariance(P(0))?;
     let sd = Vector2::new(covariance[(0, 0)].sqrt(), covariance[(1, 1)].sqrt());
-    Ok((estimate, sd, summary))
+    Ok(Fit {
+        estimate,
+        sd,
+        summary,
+    })
 }
 
 #[allow(clippy::print_stdout)]
 fn main() -> Result<(), Box<dyn Error>> {
-    let (points, _) = data(100, 10, 1)?;
+    let points = data(100, 10, 1)?;
     println!("{} points, 10 of them outliers, σ = {SIGMA}", points.len());
     println!("fit        m          c          sd(m)     sd(c)     iterations");
     println!("truth    {:9.5}  {:9.5}", TRUTH[0], TRUTH[1]);
@@ -109,7 +116,11 @@ fn main() -> Result<(), Box<dyn Error>> {
         c2: CAUCHY_SCALE * CAUCHY_SCALE,
     });
     for (name, kernel) in [("L2", None), ("Cauchy", Some(cauchy))] {
-        let (p, sd, summary) = fit(&points, kernel)?;
+        let Fit {
+            estimate: p,
+            sd,
+            summary,
+        } = fit(&points, kernel)?;
         let iterations = summary.iterations.len();
         println!(
             "{name:7}  {:9.5}  {:9.5}  {:8.5}  {:8.5}  {iterations:4} ({:?})",
@@ -154,16 +165,17 @@ mod tests {
     #[test]
     fn robust_fit_recovers_the_curve_and_l2_does_not() {
         // the larger of |m̂ − m|/sd(m) and |ĉ − c|/sd(c), in the robust fit's standard
-        // deviations, which are those of a fit to the inliers alone
+        // deviations (the L2 fit's own are smaller: it takes the outliers for information)
         let z = |p: Vector2<f64>, sd: Vector2<f64>| {
             let e = p - Vector2::from(TRUTH);
             (e.x / sd.x).abs().max((e.y / sd.y).abs())
         };
         for seed in 1..=5 {
-            let (points, _) = data(100, 10, seed).unwrap();
-            let (robust, sd, s) = fit(&points, cauchy()).unwrap();
-            assert!(s.termination.converged(), "{s}");
-            let (l2, _, _) = fit(&points, None).unwrap();
+            let points = data(100, 10, seed).unwrap();
+            let robust = fit(&points, cauchy()).unwrap();
+            assert!(robust.summary.termination.converged(), "{}", robust.summary);
+            let (sd, robust) = (robust.sd, robust.estimate);
+            let l2 = fit(&points, None).unwrap().estimate;
             let (z_robust, z_l2) = (z(robust, sd), z(l2, sd));
             assert!(z_robust < 4.0, "seed {seed}: {robust} is {z_robust} sd off");
             assert!(
@@ -176,12 +188,15 @@ mod tests {
     /// On clean data both fits agree with the truth, and the kernel costs little accuracy.
     #[test]
     fn clean_data() {
-        let (points, _) = data(100, 0, 9).unwrap();
-        let (l2, sd, _) = fit(&points, None).unwrap();
-        let (robust, _, _) = fit(&points, cauchy()).unwrap();
+        let points = data(100, 0, 9).unwrap();
+        let Fit {
+            estimate: l2, sd, ..
+        } = fit(&points, None).unwrap();
+        let robust = fit(&points, cauchy()).unwrap().estimate;
         for p in [l2, robust] {
             assert!((p.x - TRUTH[0]).abs() < 4.0 * sd.x && (p.y - TRUTH[1]).abs() < 4.0 * sd.y);
         }
-        assert!((l2 - robust).abs() < sd);
+        let d = (l2 - robust).abs();
+        assert!(d.x < sd.x && d.y < sd.y, "{d} vs {sd}");
     }
 }

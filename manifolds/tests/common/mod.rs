@@ -1,4 +1,5 @@
 //! Shared test kit: numeric Jacobians, group samplers and matrix conversions.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 #![allow(dead_code)]
 
 use nalgebra::{DMatrix, DVector, SMatrix, Vector1};

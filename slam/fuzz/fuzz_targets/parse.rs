@@ -37,7 +37,13 @@ fuzz_target!(|data: &[u8]| {
                 continue;
             };
             let g = &loaded.graph;
-            let _ = (g.is_3d(), g.pose_ids(), g.landmark_ids(), g.odometry().count(), g.loop_closures().count());
+            let _ = (
+                g.is_3d(),
+                g.pose_ids(),
+                g.landmark_ids(),
+                g.odometry().count(),
+                g.loop_closures().count(),
+            );
             if let Err(e) = g.validate() {
                 panic!("the reader accepted a graph that validate rejects: {e}");
             }
