@@ -89,8 +89,10 @@ var_tuple!(6; A 0, B 1, C 2, D 3, E 4, F 5);
 /// ```
 ///
 /// The residual is differentiated with [`Dual<IN>`] numbers, every variable perturbed at once
-/// through ⊕, which costs about 2.5-3× an analytic Jacobian (see the crate's benchmarks). For
-/// speed-critical factors provide [`analytic`](Residual::analytic).
+/// through ⊕. Written through the Lie-group operations that costs about 6× an analytic
+/// Jacobian on SE(2) and 15× on SE(3) (`cargo bench -p sextant-benches --bench core`): each
+/// scalar operation carries an `IN`-wide derivative. For speed-critical factors provide
+/// [`analytic`](Residual::analytic), as `sextant_factors::Between` does.
 pub trait Residual<const IN: usize, const OUT: usize>: Send + Sync + 'static {
     /// The variable types, in key order.
     type Vars: VarTuple;

@@ -130,6 +130,9 @@ pub struct Summary {
     pub variables: (usize, usize),
     /// Factors and residual rows.
     pub residuals: (usize, usize),
+    /// Seconds spent building the structure and in the solver's symbolic analysis (zero when
+    /// a cached structure was reused).
+    pub setup_seconds: f64,
     /// Seconds in all (structure, analysis, iterations).
     pub total_seconds: f64,
 }
@@ -208,6 +211,7 @@ struct Run<'a> {
     options: &'a Options,
     pool: Option<rayon::ThreadPool>,
     records: Vec<IterationRecord>,
+    setup_seconds: f64,
     /// Storage for x ⊕ δ, a copy of the values made once per run.
     candidate: crate::Values,
     start: Instant,
@@ -253,6 +257,7 @@ impl<'a> Run<'a> {
                     .map_err(|e| Error::InvalidOption(format!("num_threads = {n}: {e}")))?,
             ),
         };
+        let setup_seconds = start.elapsed().as_secs_f64();
         let candidate = problem.values.clone();
         let mut run = Run {
             problem,
@@ -262,6 +267,7 @@ impl<'a> Run<'a> {
             options: &core.options,
             pool,
             records: Vec::new(),
+            setup_seconds,
             candidate,
             start,
             initial: Evaluation::default(),
@@ -428,6 +434,7 @@ impl<'a> Run<'a> {
             termination,
             variables: (s.free.len(), s.h.n),
             residuals: (self.problem.num_factors(), s.num_residuals()),
+            setup_seconds: self.setup_seconds,
             total_seconds: self.start.elapsed().as_secs_f64(),
         };
         (

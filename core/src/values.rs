@@ -38,12 +38,12 @@ impl<M: Manifold<Scalar = f64>> Variable for M {
         self.dim()
     }
     fn retract(&mut self, delta: &[f64]) {
-        *self = self.plus(&M::Tangent::from_slice(delta));
+        *self = self.plus(&M::Tangent::from_slice(delta)).renormalised();
     }
     fn retract_from(&mut self, base: &dyn Variable, delta: &[f64]) -> bool {
         match base.as_any().downcast_ref::<M>() {
             Some(b) => {
-                *self = b.plus(&M::Tangent::from_slice(delta));
+                *self = b.plus(&M::Tangent::from_slice(delta)).renormalised();
                 true
             }
             None => false,

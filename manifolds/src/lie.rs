@@ -110,7 +110,7 @@ pub trait LieGroup: Manifold {
     fn plus_with_jacobians(&self, tau: &Self::Tangent) -> (Self, Self::Jacobian, Self::Jacobian) {
         let step = Self::exp(tau);
         (
-            self.compose(&step).renormalised(),
+            self.compose(&step),
             step.inverse().adjoint(),
             Self::right_jacobian(tau),
         )
@@ -124,11 +124,6 @@ pub trait LieGroup: Manifold {
         let j_self = Self::right_jacobian_inverse(&tau);
         let j_other = -Self::left_jacobian_inverse(&tau);
         (tau, j_self, j_other)
-    }
-    /// The element after a retraction step, renormalised where the storage drifts (the unit
-    /// quaternion of SO(3)); the identity map for the other groups.
-    fn renormalised(self) -> Self {
-        self
     }
 }
 

@@ -106,6 +106,14 @@ pub trait Manifold: Clone + Debug + Send + Sync + 'static {
     /// the identity for vector spaces, J_r⁻¹(self ⊖ other) for Lie groups (Ceres' `Manifold`
     /// asks for the same, as `MinusJacobian`).
     fn minus_jacobian(&self, other: &Self, out: &mut [Self::Scalar]);
+    /// The point with its storage projected back onto the manifold after rounding drift (the
+    /// unit complex number of SO(2), the unit quaternion of SO(3)); the identity elsewhere.
+    ///
+    /// `plus` does not renormalise, which keeps dual-number differentiation through ⊕ cheap;
+    /// the optimiser renormalises after every step it takes.
+    fn renormalised(self) -> Self {
+        self
+    }
 }
 
 /// Writes the n × n identity, column-major, into `out`.

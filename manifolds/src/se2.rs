@@ -96,7 +96,7 @@ impl<T: Real> Manifold for Se2<T> {
         3
     }
     fn plus(&self, delta: &Vector3<T>) -> Self {
-        self.compose(&Self::exp(delta)).renormalised()
+        self.compose(&Self::exp(delta))
     }
     fn minus(&self, other: &Self) -> Vector3<T> {
         other.inverse().compose(self).log()
@@ -110,6 +110,12 @@ impl<T: Real> Manifold for Se2<T> {
     fn minus_jacobian(&self, other: &Self, out: &mut [T]) {
         let j = Self::right_jacobian_inverse(&self.minus(other));
         out.copy_from_slice(j.as_slice());
+    }
+    fn renormalised(self) -> Self {
+        Self {
+            rotation: self.rotation.renormalised(),
+            translation: self.translation,
+        }
     }
 }
 
@@ -202,12 +208,6 @@ impl<T: Real> LieGroup for Se2<T> {
         let w = -(ai * v);
         let z = T::zero();
         Matrix3::new(ai.m11, ai.m12, w.x, ai.m21, ai.m22, w.y, z, z, T::one())
-    }
-    fn renormalised(self) -> Self {
-        Self {
-            rotation: self.rotation.renormalised(),
-            translation: self.translation,
-        }
     }
 }
 

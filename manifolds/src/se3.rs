@@ -105,7 +105,7 @@ impl<T: Real> Manifold for Se3<T> {
         6
     }
     fn plus(&self, delta: &Vector6<T>) -> Self {
-        self.compose(&Self::exp(delta)).renormalised()
+        self.compose(&Self::exp(delta))
     }
     fn minus(&self, other: &Self) -> Vector6<T> {
         other.inverse().compose(self).log()
@@ -119,6 +119,12 @@ impl<T: Real> Manifold for Se3<T> {
     fn minus_jacobian(&self, other: &Self, out: &mut [T]) {
         let j = Self::right_jacobian_inverse(&self.minus(other));
         out.copy_from_slice(j.as_slice());
+    }
+    fn renormalised(self) -> Self {
+        Self {
+            rotation: self.rotation.renormalised(),
+            translation: self.translation,
+        }
     }
 }
 
@@ -214,12 +220,6 @@ impl<T: Real> LieGroup for Se3<T> {
         let ji = Matrix3::identity() + s * lit::<T>(0.5) + s * s * k.d();
         let q = q_block(&-rho, &-phi, &k);
         block_upper(&ji, &-(ji * q * ji))
-    }
-    fn renormalised(self) -> Self {
-        Self {
-            rotation: self.rotation.renormalised(),
-            translation: self.translation,
-        }
     }
 }
 

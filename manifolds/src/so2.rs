@@ -92,7 +92,7 @@ impl<T: Real> Manifold for So2<T> {
         1
     }
     fn plus(&self, delta: &Vector1<T>) -> Self {
-        self.compose(&Self::exp(delta)).renormalised()
+        self.compose(&Self::exp(delta))
     }
     fn minus(&self, other: &Self) -> Vector1<T> {
         other.inverse().compose(self).log()
@@ -106,6 +106,9 @@ impl<T: Real> Manifold for So2<T> {
     fn minus_jacobian(&self, other: &Self, out: &mut [T]) {
         let j = Self::right_jacobian_inverse(&self.minus(other));
         out.copy_from_slice(j.as_slice());
+    }
+    fn renormalised(self) -> Self {
+        Self::try_from_cos_sin(self.cos, self.sin).unwrap_or(self)
     }
 }
 
@@ -162,9 +165,6 @@ impl<T: Real> LieGroup for So2<T> {
     }
     fn right_jacobian_inverse(_tau: &Vector1<T>) -> Matrix1<T> {
         Matrix1::identity()
-    }
-    fn renormalised(self) -> Self {
-        Self::try_from_cos_sin(self.cos, self.sin).unwrap_or(self)
     }
 }
 

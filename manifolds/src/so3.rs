@@ -13,9 +13,11 @@ const SERIES_NORM2: f64 = 1e-6;
 /// A rotation in space, stored as a unit quaternion q (q and −q are the same rotation).
 ///
 /// Tangent space: R³, the rotation vector φ = θ u (axis u, angle θ); Log returns θ ∈ [0, π].
-/// Exp, `plus` and every constructor return a normalised quaternion; `compose` does not
+/// Exp and every constructor return a normalised quaternion; `compose` and `plus` do not
 /// renormalise (the product of unit quaternions drifts from unit norm only by rounding, about
-/// 1e-16 per product), which keeps it as fast as nalgebra's `UnitQuaternion` product.
+/// 1e-16 per product), which keeps them as fast as nalgebra's `UnitQuaternion` product and keeps
+/// dual-number differentiation through ⊕ cheap; [`Manifold::renormalised`] projects back, and
+/// the optimiser calls it after every step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct So3<T: Real = f64> {
     q: UnitQuaternion<T>,
@@ -93,7 +95,7 @@ impl<T: Real> Manifold for So3<T> {
         3
     }
     fn plus(&self, delta: &Vector3<T>) -> Self {
-        self.compose(&Self::exp(delta)).renormalised()
+        self.compose(&Self::exp(delta))
     }
     fn minus(&self, other: &Self) -> Vector3<T> {
         other.inverse().compose(self).log()
@@ -108,6 +110,11 @@ impl<T: Real> Manifold for So3<T> {
     fn minus_jacobian(&self, other: &Self, out: &mut [T]) {
         let j = Self::right_jacobian_inverse(&self.minus(other));
         out.copy_from_slice(j.as_slice());
+    }
+    fn renormalised(self) -> Self {
+        Self {
+            q: UnitQuaternion::new_normalize(self.q.into_inner()),
+        }
     }
 }
 
@@ -198,11 +205,6 @@ impl<T: Real> LieGroup for So3<T> {
         let k = RotationCoeffs::new(phi.norm_squared());
         let s = skew(phi);
         Matrix3::identity() + s * lit::<T>(0.5) + s * s * k.d()
-    }
-    fn renormalised(self) -> Self {
-        Self {
-            q: UnitQuaternion::new_normalize(self.q.into_inner()),
-        }
     }
 }
 

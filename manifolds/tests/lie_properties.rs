@@ -304,13 +304,21 @@ fn quaternion_double_cover_gives_the_shortest_rotation() {
 }
 
 #[test]
-fn plus_keeps_quaternions_normalised() {
+fn renormalisation_removes_the_drift_of_plus() {
     let mut x = Se3::<f64>::identity();
     let step = nalgebra::Vector6::new(0.1, 0.2, -0.3, 0.31, -0.7, 0.9);
     for _ in 0..10_000 {
         x = x.plus(&step);
     }
-    assert!((x.rotation().quaternion().as_ref().norm() - 1.0).abs() < 1e-15);
+    let drift = (x.rotation().quaternion().as_ref().norm() - 1.0).abs();
+    assert!(drift < 1e-11, "{drift}");
+    let fixed = x.renormalised();
+    assert!((fixed.rotation().quaternion().as_ref().norm() - 1.0).abs() < 1e-15);
+    assert!(fixed.minus(&x).norm() < 1e-11);
+    let r = So2::from_angle(0.3_f64)
+        .compose(&So2::from_angle(1e-3))
+        .renormalised();
+    assert!((r.cos().hypot(r.sin()) - 1.0).abs() < 1e-15);
 }
 
 #[test]

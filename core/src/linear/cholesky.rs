@@ -271,11 +271,13 @@ impl SymbolicFactor {
             }
         };
         // faer's automatic choice (flops / nnz(L) above a threshold) keeps the simplicial
-        // factorisation for pose graphs, whose dense variable blocks make supernodes of at
-        // least the block size; the supernodal one measured 1.3x faster on parking-garage
-        // (6×6 blocks). Scalar systems keep the automatic choice.
+        // factorisation for 3D pose graphs, whose 6×6 variable blocks make supernodes of at
+        // least that size: there the supernodal one measured 1.7x faster (parking-garage,
+        // 0.135 s against 0.229 s). With 3×3 blocks (M3500) or on tiny systems, where the
+        // supernodal kernels' one-off set-up dominates, the automatic choice was as fast or
+        // faster, so it is kept there.
         let blocks = h.block_offsets.len().saturating_sub(1).max(1);
-        let threshold = if n >= 2 * blocks {
+        let threshold = if n >= 4 * blocks && n >= 200 {
             SupernodalThreshold::FORCE_SUPERNODAL
         } else {
             SupernodalThreshold::AUTO
