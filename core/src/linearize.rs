@@ -16,7 +16,7 @@ use crate::robust::{RobustMode, robustify};
 use crate::values::{Values, Variable};
 
 /// One (row block, column block) product JᵢᵀJⱼ that a factor adds to H.
-#[derive(Clone, Debug)]
+#[derive(Clone, Copy, Debug)]
 struct Pair {
     row_slot: usize,
     col_slot: usize,
@@ -25,19 +25,31 @@ struct Pair {
     base: usize,
 }
 
-/// Where a factor's pieces live.
-#[derive(Clone, Debug)]
+/// One variable of a factor.
+#[derive(Clone, Copy, Debug)]
+struct Slot {
+    /// Storage position in `Values`.
+    pos: usize,
+    /// Its block, `None` for a constant variable.
+    block: Option<usize>,
+    /// Its first column in the factor's Jacobian.
+    col: usize,
+    /// The row offset of this factor inside the columns of its block in J.
+    jac_base: usize,
+}
+
+/// Where a factor's pieces live. Its slots and pairs are ranges of the structure's flat
+/// arrays rather than vectors of their own: on city10000 that halves the structure's memory.
+#[derive(Clone, Copy, Debug)]
 struct Layout {
     id: usize,
-    vars: Vec<usize>,
-    blocks: Vec<Option<usize>>,
-    cols: Vec<usize>,
     m: usize,
+    /// Columns of its Jacobian.
+    n: usize,
     r_off: usize,
     j_off: usize,
-    pairs: Vec<Pair>,
-    /// Per slot: the row offset of this factor inside the columns of its block in J.
-    jac_base: Vec<usize>,
+    slots: (usize, usize),
+    pairs: (usize, usize),
 }
 
 /// The cost of a problem at some values.
@@ -56,6 +68,8 @@ pub(crate) struct Structure {
     /// Keys of the free variables, by block.
     pub keys: Vec<Key>,
     layouts: Vec<Layout>,
+    slots: Vec<Slot>,
+    pairs: Vec<Pair>,
     pub h: SparseSystem,
     pub gradient: Vec<f64>,
     r_buf: Vec<f64>,
@@ -72,34 +86,37 @@ impl Structure {
         let mut block_of: Vec<Option<usize>> = vec![None; values.len()];
         let mut free = Vec::new();
         let mut observed = vec![false; values.len()];
-        let mut layouts = Vec::new();
+        let active = problem.factors.iter().flatten().count();
+        let mut layouts = Vec::with_capacity(active);
+        let mut slots = Vec::with_capacity(2 * active);
         let (mut r_off, mut j_off) = (0, 0);
         for (id, entry) in problem.factors.iter().enumerate() {
             let Some(entry) = entry else { continue };
-            let keys = entry.factor.keys();
-            let mut vars = Vec::with_capacity(keys.len());
-            let mut cols = vec![0];
-            for &key in keys {
+            let start = slots.len();
+            let mut col = 0;
+            for &key in entry.factor.keys() {
                 let pos = values.position(key).ok_or(Error::MissingKey(key))?;
                 observed[pos] = true;
-                vars.push(pos);
-                cols.push(cols[cols.len() - 1] + values.at(pos).tangent_dim());
+                slots.push(Slot {
+                    pos,
+                    block: None,
+                    col,
+                    jac_base: 0,
+                });
+                col += values.at(pos).tangent_dim();
             }
             let m = entry.factor.residual_dim();
-            let n = cols[cols.len() - 1];
             layouts.push(Layout {
                 id,
-                blocks: vec![None; vars.len()],
-                jac_base: vec![0; vars.len()],
-                vars,
-                cols,
                 m,
+                n: col,
                 r_off,
                 j_off,
-                pairs: Vec::new(),
+                slots: (start, slots.len()),
+                pairs: (0, 0),
             });
             r_off += m;
-            j_off += m * n;
+            j_off += m * col;
         }
         let mut unobserved = Vec::new();
         for (pos, key) in values.keys().iter().enumerate() {
@@ -122,13 +139,13 @@ impl Structure {
 
         // Off-diagonal row blocks of each column block (lower triangle: row > column).
         let mut rows_of: Vec<Vec<usize>> = vec![Vec::new(); free.len()];
-        for l in &mut layouts {
-            for (s, &pos) in l.vars.iter().enumerate() {
-                l.blocks[s] = block_of[pos];
-            }
-            let bl: Vec<usize> = l.blocks.iter().flatten().copied().collect();
-            for &a in &bl {
-                for &b in &bl {
+        for slot in &mut slots {
+            slot.block = block_of[slot.pos];
+        }
+        for l in &layouts {
+            let own = &slots[l.slots.0..l.slots.1];
+            for a in own.iter().filter_map(|s| s.block) {
+                for b in own.iter().filter_map(|s| s.block) {
                     if a > b {
                         rows_of[b].push(a);
                     }
@@ -158,10 +175,13 @@ impl Structure {
             }
         }
         let diag = col_ptr[..n].to_vec();
+        let mut pairs = Vec::with_capacity(3 * active);
         for l in &mut layouts {
-            for a in 0..l.vars.len() {
-                for b in 0..l.vars.len() {
-                    let (Some(ba), Some(bb)) = (l.blocks[a], l.blocks[b]) else {
+            let own = &slots[l.slots.0..l.slots.1];
+            let start = pairs.len();
+            for (a, sa) in own.iter().enumerate() {
+                for (b, sb) in own.iter().enumerate() {
+                    let (Some(ba), Some(bb)) = (sa.block, sb.block) else {
                         continue;
                     };
                     if ba < bb {
@@ -169,7 +189,7 @@ impl Structure {
                     }
                     let diagonal = ba == bb;
                     let base = if diagonal { 0 } else { base_of[&(ba, bb)] };
-                    l.pairs.push(Pair {
+                    pairs.push(Pair {
                         row_slot: a,
                         col_slot: b,
                         diagonal,
@@ -177,6 +197,7 @@ impl Structure {
                     });
                 }
             }
+            l.pairs = (start, pairs.len());
         }
         let nnz = row_idx.len();
         let h = SparseSystem {
@@ -191,6 +212,8 @@ impl Structure {
             keys: free.iter().map(|&p| values.keys()[p]).collect(),
             free,
             layouts,
+            slots,
+            pairs,
             h,
             gradient: vec![0.0; n],
             r_buf: vec![0.0; r_off],
@@ -220,10 +243,10 @@ impl Structure {
         let offs = &self.h.block_offsets;
         let nb = self.free.len();
         let mut rows_in_block = vec![0usize; nb];
-        for l in &mut self.layouts {
-            for (s, b) in l.blocks.iter().enumerate() {
-                if let Some(b) = *b {
-                    l.jac_base[s] = rows_in_block[b];
+        for l in &self.layouts {
+            for slot in &mut self.slots[l.slots.0..l.slots.1] {
+                if let Some(b) = slot.block {
+                    slot.jac_base = rows_in_block[b];
                     rows_in_block[b] += l.m;
                 }
             }
@@ -237,10 +260,10 @@ impl Structure {
         }
         let mut row_idx = vec![0; col_ptr[n]];
         for l in &self.layouts {
-            for (s, b) in l.blocks.iter().enumerate() {
-                if let Some(b) = *b {
+            for slot in &self.slots[l.slots.0..l.slots.1] {
+                if let Some(b) = slot.block {
                     for &ptr in &col_ptr[offs[b]..offs[b + 1]] {
-                        let start = ptr + l.jac_base[s];
+                        let start = ptr + slot.jac_base;
                         for (i, r) in row_idx[start..start + l.m].iter_mut().enumerate() {
                             *r = l.r_off + i;
                         }
@@ -274,11 +297,12 @@ impl Structure {
         for l in &self.layouts {
             let (r, rest) = r_rest.split_at_mut(l.m);
             r_rest = rest;
-            let size = l.m * l.cols[l.cols.len() - 1];
+            let size = l.m * l.n;
             let (j, rest) = j_rest.split_at_mut(size);
             j_rest = rest;
             jobs.push((l, r, j));
         }
+        let slots = &self.slots;
         let parts: Vec<Result<(f64, f64), Error>> = jobs
             .into_par_iter()
             // one argument buffer per rayon job rather than an allocation per factor
@@ -287,7 +311,7 @@ impl Structure {
                     .as_ref()
                     .ok_or(Error::MissingFactor(l.id))?;
                 vars.clear();
-                vars.extend(l.vars.iter().map(|&p| values.at(p)));
+                vars.extend(slots[l.slots.0..l.slots.1].iter().map(|s| values.at(s.pos)));
                 evaluate_one(l.id, entry, vars, r, jacobians.then_some(j), mode)
             })
             .collect();
@@ -326,32 +350,34 @@ impl Structure {
         for l in &self.layouts {
             let m = l.m;
             let r = &self.r_buf[l.r_off..l.r_off + m];
-            let j = &self.j_buf[l.j_off..l.j_off + m * l.cols[l.cols.len() - 1]];
+            let j = &self.j_buf[l.j_off..l.j_off + m * l.n];
             let col = |c: usize| &j[c * m..(c + 1) * m];
             let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-            for (s, b) in l.blocks.iter().enumerate() {
-                if let Some(b) = *b {
+            let own = &self.slots[l.slots.0..l.slots.1];
+            for slot in own {
+                if let Some(b) = slot.block {
                     for i in 0..offs[b + 1] - offs[b] {
-                        self.gradient[offs[b] + i] += dot(col(l.cols[s] + i), r);
+                        self.gradient[offs[b] + i] += dot(col(slot.col + i), r);
                     }
                 }
             }
-            for p in &l.pairs {
-                let (Some(bi), Some(bj)) = (l.blocks[p.row_slot], l.blocks[p.col_slot]) else {
+            for p in &self.pairs[l.pairs.0..l.pairs.1] {
+                let (rs, cs) = (own[p.row_slot], own[p.col_slot]);
+                let (Some(bi), Some(bj)) = (rs.block, cs.block) else {
                     continue;
                 };
                 let (di, dj, oj) = (offs[bi + 1] - offs[bi], offs[bj + 1] - offs[bj], offs[bj]);
                 for k in 0..dj {
-                    let jc = col(l.cols[p.col_slot] + k);
+                    let jc = col(cs.col + k);
                     let ptr = h.col_ptr[oj + k];
                     if p.diagonal {
                         for i in k..di {
-                            h.values[ptr + i - k] += dot(col(l.cols[p.row_slot] + i), jc);
+                            h.values[ptr + i - k] += dot(col(rs.col + i), jc);
                         }
                     } else {
                         let start = ptr + (dj - k) + p.base;
                         for i in 0..di {
-                            h.values[start + i] += dot(col(l.cols[p.row_slot] + i), jc);
+                            h.values[start + i] += dot(col(rs.col + i), jc);
                         }
                     }
                 }
@@ -361,11 +387,11 @@ impl Structure {
             jac.residual.copy_from_slice(&self.r_buf);
             for l in &self.layouts {
                 let m = l.m;
-                for (s, b) in l.blocks.iter().enumerate() {
-                    let Some(b) = *b else { continue };
+                for slot in &self.slots[l.slots.0..l.slots.1] {
+                    let Some(b) = slot.block else { continue };
                     for k in 0..offs[b + 1] - offs[b] {
-                        let src = l.j_off + (l.cols[s] + k) * m;
-                        let dst = jac.col_ptr[offs[b] + k] + l.jac_base[s];
+                        let src = l.j_off + (slot.col + k) * m;
+                        let dst = jac.col_ptr[offs[b] + k] + slot.jac_base;
                         jac.values[dst..dst + m].copy_from_slice(&self.j_buf[src..src + m]);
                     }
                 }
