@@ -77,6 +77,8 @@ pub(crate) struct Structure {
     pub jacobian: Option<JacobianSystem>,
     /// Free variables that no factor touches: they are left where they are.
     pub unobserved: Vec<Key>,
+    /// Whether to evaluate factors on the rayon pool (else in a serial loop; same result).
+    pub parallel: bool,
 }
 
 impl Structure {
@@ -220,6 +222,7 @@ impl Structure {
             j_buf: vec![0.0; j_off],
             jacobian: None,
             unobserved,
+            parallel: true,
         };
         if with_jacobian {
             s.build_jacobian_pattern();
@@ -303,18 +306,22 @@ impl Structure {
             jobs.push((l, r, j));
         }
         let slots = &self.slots;
-        let parts: Vec<Result<(f64, f64), Error>> = jobs
-            .into_par_iter()
-            // one argument buffer per rayon job rather than an allocation per factor
-            .map_init(Vec::new, |vars: &mut Vec<&dyn Variable>, (l, r, j)| {
-                let entry = problem.factors[l.id]
-                    .as_ref()
-                    .ok_or(Error::MissingFactor(l.id))?;
-                vars.clear();
-                vars.extend(slots[l.slots.0..l.slots.1].iter().map(|s| values.at(s.pos)));
-                evaluate_one(l.id, entry, vars, r, jacobians.then_some(j), mode)
-            })
-            .collect();
+        let one = |vars: &mut Vec<_>, (l, r, j): (&Layout, &mut [f64], &mut [f64])| {
+            let entry = problem.factors[l.id]
+                .as_ref()
+                .ok_or(Error::MissingFactor(l.id))?;
+            vars.clear();
+            vars.extend(slots[l.slots.0..l.slots.1].iter().map(|s| values.at(s.pos)));
+            evaluate_one(l.id, entry, vars, r, jacobians.then_some(j), mode)
+        };
+        // One argument buffer per rayon job rather than an allocation per factor; below a few
+        // hundred factors, or on one thread, the serial loop saves rayon's start-up.
+        let parts: Vec<Result<(f64, f64), Error>> = if self.parallel && jobs.len() >= 256 {
+            jobs.into_par_iter().map_init(Vec::new, one).collect()
+        } else {
+            let mut vars = Vec::new();
+            jobs.into_iter().map(|job| one(&mut vars, job)).collect()
+        };
         let mut eval = Evaluation::default();
         for p in parts {
             let (rho, s) = p?;

@@ -248,8 +248,10 @@ impl<'a> Run<'a> {
                 structure.unobserved[0]
             );
         }
+        let mut structure = structure;
+        structure.parallel = core.options.num_threads != 1;
         let pool = match core.options.num_threads {
-            0 => None,
+            0 | 1 => None,
             n => Some(
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(n)

@@ -369,13 +369,13 @@ fn autodiff_matches_the_analytic_jacobian() {
 #[test]
 fn results_do_not_depend_on_the_thread_count() {
     let run = |threads| {
-        let (mut p, _) = pose_graph(40, false);
+        let (mut p, _) = pose_graph(400, false);
         let options = Options {
             num_threads: threads,
             ..Options::default()
         };
         let s = LevenbergMarquardt::new(options).optimize(&mut p).unwrap();
-        let poses: Vec<[f64; 3]> = (0..40)
+        let poses: Vec<[f64; 3]> = (0..400)
             .map(|i| p.values().get::<Se2>(Key::new('x', i)).unwrap().to_xyt())
             .collect();
         (
