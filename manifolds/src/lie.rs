@@ -176,3 +176,30 @@ impl<T: Real, const N: usize> LieGroup for SVector<T, N> {
         SMatrix::identity()
     }
 }
+
+/// The [`Manifold`] items every matrix Lie group here shares, expanded inside its `impl`: the
+/// tangent space R^N, the right-perturbation x ⊕ τ = x ∘ Exp(τ), y ⊖ x = Log(x⁻¹ ∘ y) (Solà et al.
+/// 2018, eqs. 25-26) and the minus Jacobian J_r⁻¹(y ⊖ x).
+macro_rules! lie_manifold {
+    ($group:ident, $dim:literal) => {
+        type Scalar = T;
+        type Tangent = nalgebra::SVector<T, $dim>;
+        type Alias<U: Real> = $group<U>;
+        const DIM: Option<usize> = Some($dim);
+
+        fn dim(&self) -> usize {
+            $dim
+        }
+        fn plus(&self, delta: &Self::Tangent) -> Self {
+            self.compose(&<Self as LieGroup>::exp(delta))
+        }
+        fn minus(&self, other: &Self) -> Self::Tangent {
+            other.inverse().compose(self).log()
+        }
+        fn minus_jacobian(&self, other: &Self, out: &mut [T]) {
+            let j = <Self as LieGroup>::right_jacobian_inverse(&self.minus(other));
+            out.copy_from_slice(j.as_slice());
+        }
+    };
+}
+pub(crate) use lie_manifold;

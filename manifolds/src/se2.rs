@@ -2,7 +2,7 @@
 
 use nalgebra::{Isometry2, Matrix2, Matrix2x3, Matrix3, Translation2, Vector2, Vector3};
 
-use crate::lie::LieGroup;
+use crate::lie::{LieGroup, lie_manifold};
 use crate::manifold::{Manifold, cast_scalar};
 use crate::real::{Real, RotationCoeffs, lit};
 use crate::so2::{So2, rotate_perp};
@@ -87,29 +87,13 @@ fn jr_block<T: Real>(theta: T, k: &RotationCoeffs<T>) -> Matrix2<T> {
 }
 
 impl<T: Real> Manifold for Se2<T> {
-    type Scalar = T;
-    type Tangent = Vector3<T>;
-    type Alias<U: Real> = Se2<U>;
-    const DIM: Option<usize> = Some(3);
+    lie_manifold!(Se2, 3);
 
-    fn dim(&self) -> usize {
-        3
-    }
-    fn plus(&self, delta: &Vector3<T>) -> Self {
-        self.compose(&Self::exp(delta))
-    }
-    fn minus(&self, other: &Self) -> Vector3<T> {
-        other.inverse().compose(self).log()
-    }
     fn cast<U: Real>(&self) -> Se2<U> {
         Se2 {
             rotation: self.rotation.cast(),
             translation: self.translation.map(cast_scalar),
         }
-    }
-    fn minus_jacobian(&self, other: &Self, out: &mut [T]) {
-        let j = Self::right_jacobian_inverse(&self.minus(other));
-        out.copy_from_slice(j.as_slice());
     }
     fn renormalised(self) -> Self {
         Self {

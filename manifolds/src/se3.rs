@@ -2,7 +2,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Matrix3x6, Matrix4, Matrix6, Translation3, Vector3, Vector6};
 
-use crate::lie::LieGroup;
+use crate::lie::{LieGroup, lie_manifold};
 use crate::manifold::{Manifold, cast_scalar};
 use crate::real::{Real, RotationCoeffs, lit};
 use crate::so3::{So3, skew};
@@ -96,29 +96,13 @@ fn block_upper<T: Real>(a: &Matrix3<T>, b: &Matrix3<T>) -> Matrix6<T> {
 }
 
 impl<T: Real> Manifold for Se3<T> {
-    type Scalar = T;
-    type Tangent = Vector6<T>;
-    type Alias<U: Real> = Se3<U>;
-    const DIM: Option<usize> = Some(6);
+    lie_manifold!(Se3, 6);
 
-    fn dim(&self) -> usize {
-        6
-    }
-    fn plus(&self, delta: &Vector6<T>) -> Self {
-        self.compose(&Self::exp(delta))
-    }
-    fn minus(&self, other: &Self) -> Vector6<T> {
-        other.inverse().compose(self).log()
-    }
     fn cast<U: Real>(&self) -> Se3<U> {
         Se3 {
             rotation: self.rotation.cast(),
             translation: self.translation.map(cast_scalar),
         }
-    }
-    fn minus_jacobian(&self, other: &Self, out: &mut [T]) {
-        let j = Self::right_jacobian_inverse(&self.minus(other));
-        out.copy_from_slice(j.as_slice());
     }
     fn renormalised(self) -> Self {
         Self {

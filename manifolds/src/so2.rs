@@ -2,7 +2,7 @@
 
 use nalgebra::{Matrix1, Matrix2, Rotation2, UnitComplex, Vector1, Vector2};
 
-use crate::lie::LieGroup;
+use crate::lie::{LieGroup, lie_manifold};
 use crate::manifold::{Manifold, cast_scalar};
 use crate::real::Real;
 
@@ -83,29 +83,13 @@ pub(crate) fn rotate_perp<T: Real>(r: &So2<T>, p: &Vector2<T>) -> Vector2<T> {
 }
 
 impl<T: Real> Manifold for So2<T> {
-    type Scalar = T;
-    type Tangent = Vector1<T>;
-    type Alias<U: Real> = So2<U>;
-    const DIM: Option<usize> = Some(1);
+    lie_manifold!(So2, 1);
 
-    fn dim(&self) -> usize {
-        1
-    }
-    fn plus(&self, delta: &Vector1<T>) -> Self {
-        self.compose(&Self::exp(delta))
-    }
-    fn minus(&self, other: &Self) -> Vector1<T> {
-        other.inverse().compose(self).log()
-    }
     fn cast<U: Real>(&self) -> So2<U> {
         So2 {
             cos: cast_scalar(self.cos),
             sin: cast_scalar(self.sin),
         }
-    }
-    fn minus_jacobian(&self, other: &Self, out: &mut [T]) {
-        let j = Self::right_jacobian_inverse(&self.minus(other));
-        out.copy_from_slice(j.as_slice());
     }
     fn renormalised(self) -> Self {
         Self::try_from_cos_sin(self.cos, self.sin).unwrap_or(self)

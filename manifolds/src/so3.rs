@@ -2,7 +2,7 @@
 
 use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
 
-use crate::lie::LieGroup;
+use crate::lie::{LieGroup, lie_manifold};
 use crate::manifold::{Manifold, cast_scalar};
 use crate::real::{Real, RotationCoeffs, lit};
 
@@ -86,30 +86,14 @@ impl<T: Real> So3<T> {
 }
 
 impl<T: Real> Manifold for So3<T> {
-    type Scalar = T;
-    type Tangent = Vector3<T>;
-    type Alias<U: Real> = So3<U>;
-    const DIM: Option<usize> = Some(3);
+    lie_manifold!(So3, 3);
 
-    fn dim(&self) -> usize {
-        3
-    }
-    fn plus(&self, delta: &Vector3<T>) -> Self {
-        self.compose(&Self::exp(delta))
-    }
-    fn minus(&self, other: &Self) -> Vector3<T> {
-        other.inverse().compose(self).log()
-    }
     fn cast<U: Real>(&self) -> So3<U> {
         So3 {
             q: UnitQuaternion::new_unchecked(Quaternion::from(
                 self.q.as_ref().coords.map(cast_scalar),
             )),
         }
-    }
-    fn minus_jacobian(&self, other: &Self, out: &mut [T]) {
-        let j = Self::right_jacobian_inverse(&self.minus(other));
-        out.copy_from_slice(j.as_slice());
     }
     fn renormalised(self) -> Self {
         Self {
