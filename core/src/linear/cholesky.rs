@@ -447,110 +447,128 @@ impl SymbolicFactor {
     }
 }
 
-/// Sparse Cholesky factorisation (H + diag(d)) = P L Lᵀ Pᵀ of the normal equations, with faer.
-///
-/// [`analyze`](LinearSolver::analyze) computes the fill-reducing ordering and the symbolic
-/// factor once per pattern (faer picks a simplicial or supernodal factor automatically) and
-/// allocates the factor values and scratch; every [`solve`](LinearSolver::solve) then only
-/// refactorises numerically into those buffers. faer's dynamic regularisation is off, so a
-/// matrix that is not positive definite is reported as
-/// [`LinearSolverError::NotPositiveDefinite`], with the column in the original numbering.
-#[derive(Debug)]
-pub struct SparseCholesky {
-    ordering: Ordering,
-    factor: SymbolicFactor,
-}
-
-impl Default for SparseCholesky {
-    /// AMD ordering, sequential.
-    fn default() -> Self {
-        Self::new(Ordering::Amd)
-    }
-}
-
-impl SparseCholesky {
-    /// A solver that uses `ordering` and runs sequentially ([`Par::Seq`]).
-    pub fn new(ordering: Ordering) -> Self {
-        Self {
-            ordering,
-            factor: SymbolicFactor::new(Kind::Llt),
+/// Defines a sparse direct solver on [`SymbolicFactor`]: the type, its constructors and the
+/// [`LinearSolver`] implementation, shared by [`SparseCholesky`] and
+/// [`SparseLdlt`](super::SparseLdlt), which differ only in the numeric factorisation.
+macro_rules! sparse_direct_solver {
+    ($(#[$doc:meta])* $name:ident, $kind:expr, $label:literal) => {
+        $(#[$doc])*
+        #[derive(Debug)]
+        pub struct $name {
+            ordering: Ordering,
+            factor: SymbolicFactor,
         }
-    }
 
-    /// Sets faer's parallelism for the numeric factorisation and solves, e.g.
-    /// `Par::rayon(0)` for all threads of the current rayon pool. The default is
-    /// [`Par::Seq`]. Takes effect at the next [`analyze`](LinearSolver::analyze).
-    #[must_use]
-    pub fn with_parallelism(mut self, par: Par) -> Self {
-        self.factor.set_parallelism(par);
-        self
-    }
+        impl Default for $name {
+            /// AMD ordering, sequential.
+            fn default() -> Self {
+                Self::new(Ordering::Amd)
+            }
+        }
 
-    /// The parallelism in use.
-    pub fn parallelism(&self) -> Par {
-        self.factor.parallelism()
-    }
+        impl $name {
+            /// A solver that uses `ordering` and runs sequentially ([`Par::Seq`]).
+            pub fn new(ordering: Ordering) -> Self {
+                Self {
+                    ordering,
+                    factor: SymbolicFactor::new($kind),
+                }
+            }
 
-    /// The ordering in use.
-    pub fn ordering(&self) -> &Ordering {
-        &self.ordering
-    }
+            /// Sets faer's parallelism for the numeric factorisation and solves, e.g.
+            /// `Par::rayon(0)` for all threads of the current rayon pool. The default is
+            /// [`Par::Seq`]. Takes effect at the next [`analyze`](LinearSolver::analyze).
+            #[must_use]
+            pub fn with_parallelism(mut self, par: Par) -> Self {
+                self.factor.set_parallelism(par);
+                self
+            }
 
-    /// Factorises H + diag(`damping`) (`damping` empty for none) on the analysed pattern and
-    /// keeps the factor for [`solve_factored`](Self::solve_factored), e.g. to compute
-    /// marginal covariances from several right-hand sides.
-    ///
-    /// # Errors
-    /// [`LinearSolverError::NotPositiveDefinite`] with the failing column in the original
-    /// numbering; [`LinearSolverError::Invalid`] if [`analyze`](LinearSolver::analyze) was not
-    /// called or `h`'s pattern differs from the analysed one.
-    pub fn factorize(
-        &mut self,
-        h: &SparseSystem,
-        damping: &[f64],
-    ) -> Result<(), LinearSolverError> {
-        self.factor.factorize(h, damping)
-    }
+            /// The parallelism in use.
+            pub fn parallelism(&self) -> Par {
+                self.factor.parallelism()
+            }
 
-    /// Solves with the last successful [`factorize`](Self::factorize) in place: `rhs` is the
-    /// column-major n × `ncols` right-hand side on entry and the solution on return. Scratch
-    /// for more columns than before is allocated on first use.
-    ///
-    /// # Errors
-    /// [`LinearSolverError::Invalid`] if there is no successful factorisation or
-    /// `rhs.len() != n * ncols`.
-    pub fn solve_factored(
-        &mut self,
-        rhs: &mut [f64],
-        ncols: usize,
-    ) -> Result<(), LinearSolverError> {
-        self.factor.solve_factored(rhs, ncols)
-    }
+            /// The ordering in use.
+            pub fn ordering(&self) -> &Ordering {
+                &self.ordering
+            }
+
+            /// Factorises H + diag(`damping`) (`damping` empty for none) on the analysed
+            /// pattern and keeps the factor for [`solve_factored`](Self::solve_factored),
+            /// e.g. to compute marginal covariances from several right-hand sides.
+            ///
+            /// # Errors
+            /// The failing pivot as described on the type, with the column in the original
+            /// numbering; [`LinearSolverError::Invalid`] if
+            /// [`analyze`](LinearSolver::analyze) was not called or `h`'s pattern differs from
+            /// the analysed one.
+            pub fn factorize(
+                &mut self,
+                h: &SparseSystem,
+                damping: &[f64],
+            ) -> Result<(), LinearSolverError> {
+                self.factor.factorize(h, damping)
+            }
+
+            /// Solves with the last successful [`factorize`](Self::factorize) in place: `rhs`
+            /// is the column-major n × `ncols` right-hand side on entry and the solution on
+            /// return. Scratch for more columns than before is allocated on first use.
+            ///
+            /// # Errors
+            /// [`LinearSolverError::Invalid`] if there is no successful factorisation or
+            /// `rhs.len() != n * ncols`.
+            pub fn solve_factored(
+                &mut self,
+                rhs: &mut [f64],
+                ncols: usize,
+            ) -> Result<(), LinearSolverError> {
+                self.factor.solve_factored(rhs, ncols)
+            }
+        }
+
+        impl LinearSolver for $name {
+            fn name(&self) -> &'static str {
+                $label
+            }
+
+            fn analyze(
+                &mut self,
+                h: &SparseSystem,
+                _j: Option<&JacobianSystem>,
+            ) -> Result<(), LinearSolverError> {
+                self.factor.analyze(h, &self.ordering)
+            }
+
+            fn solve(
+                &mut self,
+                h: &SparseSystem,
+                _j: Option<&JacobianSystem>,
+                damping: &[f64],
+                rhs: &[f64],
+                x: &mut [f64],
+            ) -> Result<(), LinearSolverError> {
+                self.factor.solve(h, damping, rhs, x)
+            }
+        }
+    };
 }
+pub(super) use sparse_direct_solver;
 
-impl LinearSolver for SparseCholesky {
-    fn name(&self) -> &'static str {
-        "sparse-cholesky"
-    }
-
-    fn analyze(
-        &mut self,
-        h: &SparseSystem,
-        _j: Option<&JacobianSystem>,
-    ) -> Result<(), LinearSolverError> {
-        self.factor.analyze(h, &self.ordering)
-    }
-
-    fn solve(
-        &mut self,
-        h: &SparseSystem,
-        _j: Option<&JacobianSystem>,
-        damping: &[f64],
-        rhs: &[f64],
-        x: &mut [f64],
-    ) -> Result<(), LinearSolverError> {
-        self.factor.solve(h, damping, rhs, x)
-    }
+sparse_direct_solver! {
+    /// Sparse Cholesky factorisation (H + diag(d)) = P L Lᵀ Pᵀ of the normal equations, with
+    /// faer.
+    ///
+    /// [`analyze`](LinearSolver::analyze) computes the fill-reducing ordering and the symbolic
+    /// factor once per pattern (supernodal for systems of 6×6 or larger blocks, else faer's
+    /// automatic choice) and allocates the factor values and scratch; every
+    /// [`solve`](LinearSolver::solve) then only refactorises numerically into those buffers.
+    /// faer's dynamic regularisation is off, so a matrix that is not positive definite is
+    /// reported as [`LinearSolverError::NotPositiveDefinite`], with the column in the original
+    /// numbering.
+    SparseCholesky,
+    Kind::Llt,
+    "sparse-cholesky"
 }
 
 #[cfg(test)]
