@@ -6,32 +6,15 @@
 //! `../shared/datasets`; without them the tests say so and pass.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::datasets;
+use std::path::Path;
 
 use sextant_core::LevenbergMarquardt;
 use sextant_slam::init::{Initialization, initial_values};
 use sextant_slam::io::{ReadOptions, read_graph};
 use sextant_slam::posegraph::{ErrorConvention, build_problem};
-
-fn datasets() -> Option<PathBuf> {
-    let dir = std::env::var_os("SEXTANT_DATASETS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/../../shared/datasets"
-            ))
-        });
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "skipped: no datasets at {} (set SEXTANT_DATASETS)",
-            dir.display()
-        );
-        None
-    }
-}
 
 /// (file, best peer χ² in the g2o convention (Ceres), in the Lie convention (GTSAM)).
 const REFERENCE: [(&str, f64, f64); 6] = [

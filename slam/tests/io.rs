@@ -4,6 +4,9 @@
 // clippy's allow-unwrap-in-tests covers only `#[test]` functions, not the shared helpers.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
+use common::datasets;
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
@@ -1034,25 +1037,6 @@ proptest! {
 
 // ---------------------------------------------------------------------------------------------
 // the real datasets
-
-fn datasets() -> Option<PathBuf> {
-    let dir = match std::env::var_os("SEXTANT_DATASETS") {
-        Some(d) => PathBuf::from(d),
-        None => PathBuf::from(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../shared/datasets"
-        )),
-    };
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "skipped: no datasets at {} (set SEXTANT_DATASETS)",
-            dir.display()
-        );
-        None
-    }
-}
 
 fn dataset(name: &str) -> Option<PathBuf> {
     let path = datasets()?.join(name);
