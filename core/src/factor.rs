@@ -33,6 +33,28 @@ pub trait Factor: Send + Sync {
     }
 }
 
+/// A boxed factor is a factor, so wrappers generic over `F: Factor` (robust kernels'
+/// switchable or mixture forms, for instance) also take `Box<dyn Factor>`.
+impl<F: Factor + ?Sized> Factor for Box<F> {
+    fn keys(&self) -> &[Key] {
+        (**self).keys()
+    }
+    fn residual_dim(&self) -> usize {
+        (**self).residual_dim()
+    }
+    fn evaluate(
+        &self,
+        vars: &[&dyn Variable],
+        residual: &mut [f64],
+        jacobian: Option<&mut [f64]>,
+    ) -> Result<(), Error> {
+        (**self).evaluate(vars, residual, jacobian)
+    }
+    fn name(&self) -> String {
+        (**self).name()
+    }
+}
+
 /// A type name with its module paths removed: `AutoDiff<Between<Se2>, 6, 3>`.
 pub(crate) fn short_type_name(full: &str) -> String {
     let mut out = String::with_capacity(full.len());

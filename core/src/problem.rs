@@ -278,6 +278,24 @@ impl Problem {
         structure.evaluate(self, &self.values, mode)
     }
 
+    /// The whitened squared norm sᵢ = ‖Rᵢ rᵢ‖² of every factor at the current values, before
+    /// any kernel: what robust methods that reweight between solves (graduated
+    /// non-convexity, outlier reports) look at.
+    pub fn squared_norms(&self) -> Result<Vec<(FactorId, f64)>, Error> {
+        let mut out = Vec::with_capacity(self.num_factors());
+        let mut r = Vec::new();
+        for (i, entry) in self.factors.iter().enumerate() {
+            let Some(entry) = entry else { continue };
+            let vars = crate::numeric::gather(entry.factor.keys(), &self.values)?;
+            r.clear();
+            r.resize(entry.factor.residual_dim(), 0.0);
+            entry.factor.evaluate(&vars, &mut r, None)?;
+            entry.noise.whiten(&mut r);
+            out.push((FactorId(i), r.iter().map(|v| v * v).sum()));
+        }
+        Ok(out)
+    }
+
     pub(crate) fn entry(&self, id: FactorId) -> Option<&Entry> {
         self.factors.get(id.0).and_then(|e| e.as_ref())
     }

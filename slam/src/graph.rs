@@ -25,6 +25,16 @@
 //! Every information matrix in a graph read from a file is exactly symmetric and positive
 //! definite ([`is_positive_definite`]); [`PoseGraph::validate`] checks this for graphs built in
 //! code.
+//!
+//! # Robust edges in the file
+//!
+//! Files made for Vertigo (Sünderhauf & Protzel's switchable constraints, and Olson &
+//! Agarwal's max-mixtures as Vertigo implements them) say in the file itself which edges may
+//! be outliers: an edge may carry a [`RobustTag`], and a switchable-constraint graph has
+//! switch variables ([`PoseGraph::switches`], g2o `VERTEX_SWITCH` with `EDGE_SWITCH_PRIOR`).
+//! Switch ids share the id space with the vertices but are not vertices: they are not in
+//! [`PoseGraph::vertices`], and code that ignores the tags sees a switchable edge as an
+//! ordinary edge.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
@@ -192,11 +202,50 @@ fn se3_is_finite(p: &Se3) -> bool {
     p.to_translation_quaternion().iter().all(|v| v.is_finite())
 }
 
+/// How an edge is made robust in the file itself (Vertigo's records).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RobustTag {
+    /// Governed by the switch variable with this id (EDGE_SE2_SWITCHABLE, EDGE_SE3_SWITCHABLE).
+    Switchable {
+        /// The id of the switch in [`PoseGraph::switches`].
+        switch: u64,
+    },
+    /// A max-mixture edge with this null-hypothesis weight (EDGE_SE2_MAXMIX).
+    ///
+    /// In Vertigo the null hypothesis has the edge's information times `weight`; it is in
+    /// (0, 1].
+    MaxMixture {
+        /// The weight of the null hypothesis, in (0, 1].
+        weight: f64,
+    },
+}
+
+/// A switch variable of a switchable-constraint graph.
+///
+/// Equality compares the value and the prior bit for bit and ignores [`Switch::line`], as
+/// [`Edge`]'s does, so that a graph read back from the file it was written to compares equal.
+#[derive(Clone, Copy, Debug)]
+pub struct Switch {
+    /// Its value in the file (VERTEX_SWITCH).
+    pub value: f64,
+    /// Its prior (mean, information) from EDGE_SWITCH_PRIOR, if any.
+    pub prior: Option<(f64, f64)>,
+    /// 1-based line of the VERTEX_SWITCH record (0 when built in code).
+    pub line: usize,
+}
+
+impl PartialEq for Switch {
+    fn eq(&self, other: &Self) -> bool {
+        self.value == other.value && self.prior == other.prior
+    }
+}
+
 /// A measurement between two vertices.
 ///
-/// Equality compares `from`, `to`, the measurement and the information bit for bit, and
-/// ignores [`Edge::line`], which records where the edge came from rather than what it is (so a
-/// graph read back from a file that was written in another record order compares equal).
+/// Equality compares `from`, `to`, the measurement, the information bit for bit and the robust
+/// tag, and ignores [`Edge::line`], which records where the edge came from rather than what it
+/// is (so a graph read back from a file that was written in another record order compares
+/// equal).
 #[derive(Clone, Debug)]
 pub struct Edge {
     /// The vertex whose frame the measurement is expressed in.
@@ -208,18 +257,22 @@ pub struct Edge {
     /// The information matrix (inverse covariance), `measurement.dim()` square, in g2o's
     /// coordinate order (see the [module docs](self)).
     pub information: DMatrix<f64>,
+    /// How the file makes the edge robust, if it does (Vertigo's switchable and max-mixture
+    /// records); `None` for an ordinary edge.
+    pub robust: Option<RobustTag>,
     /// The 1-based line of the file the edge was read from; 0 for an edge built in code.
     pub line: usize,
 }
 
 impl Edge {
-    /// An edge built in code (`line` 0).
+    /// An ordinary edge built in code (`robust` `None`, `line` 0).
     pub fn new(from: u64, to: u64, measurement: Measurement, information: DMatrix<f64>) -> Self {
         Self {
             from,
             to,
             measurement,
             information,
+            robust: None,
             line: 0,
         }
     }
@@ -231,6 +284,7 @@ impl PartialEq for Edge {
             && self.to == other.to
             && self.measurement == other.measurement
             && self.information == other.information
+            && self.robust == other.robust
     }
 }
 
@@ -248,6 +302,9 @@ pub struct PoseGraph {
     pub edges: Vec<Edge>,
     /// The ids of the vertices held fixed (g2o `FIX`).
     pub fixed: BTreeSet<u64>,
+    /// The switch variables by id (g2o `VERTEX_SWITCH`, with their `EDGE_SWITCH_PRIOR`); their
+    /// ids are distinct from every vertex id. Empty unless the graph has switchable edges.
+    pub switches: BTreeMap<u64, Switch>,
 }
 
 impl PoseGraph {
@@ -330,7 +387,11 @@ impl PoseGraph {
     /// Checks the invariants that the readers guarantee, for graphs built or changed in code:
     /// finite estimates and measurements; information matrices of the right size, exactly
     /// symmetric and positive definite; edges between existing vertices of the right kinds
-    /// (when there are vertices); fixed ids that exist; and no mix of 2D and 3D.
+    /// (when there are vertices); fixed ids that exist; no mix of 2D and 3D; and for robust
+    /// edges: switchable edges governed by an existing switch (several edges may share one),
+    /// max-mixture weights in (0, 1], switch ids that are not vertex ids (or, without vertices,
+    /// not edge ends), finite switch values, and priors with a finite mean and a finite,
+    /// positive information.
     pub fn validate(&self) -> Result<(), GraphError> {
         for (&id, v) in &self.vertices {
             if !v.is_finite() {
@@ -389,10 +450,69 @@ impl PoseGraph {
             if let Some(message) = self.endpoint_problem(e) {
                 return Err(fail(message));
             }
+            match e.robust {
+                Some(RobustTag::Switchable { switch }) if !self.switches.contains_key(&switch) => {
+                    return Err(fail(format!(
+                        "it is governed by switch {switch}, which is not in the graph"
+                    )));
+                }
+                // Written as a negated comparison so that NaN fails too.
+                Some(RobustTag::MaxMixture { weight }) if !(weight > 0.0 && weight <= 1.0) => {
+                    return Err(fail(format!(
+                        "its max-mixture weight {weight} is not in (0, 1]"
+                    )));
+                }
+                _ => {}
+            }
         }
         for &id in &self.fixed {
             if !self.names(id) {
                 return Err(GraphError::vertex(id, "it is fixed but not in the graph"));
+            }
+        }
+        self.validate_switches()
+    }
+
+    fn validate_switches(&self) -> Result<(), GraphError> {
+        if self.switches.is_empty() {
+            return Ok(());
+        }
+        // One pass over the edges rather than one per switch: graphs with a switch per loop
+        // closure have as many switches as edges, roughly.
+        let edge_ends: BTreeSet<u64> = if self.has_vertices() {
+            BTreeSet::new()
+        } else {
+            self.edges.iter().flat_map(|e| [e.from, e.to]).collect()
+        };
+        for (&id, s) in &self.switches {
+            if let Some(v) = self.vertices.get(&id) {
+                return Err(GraphError::switch(
+                    id,
+                    format!("its id is also the id of a {}", v.g2o_tag()),
+                ));
+            }
+            if edge_ends.contains(&id) {
+                return Err(GraphError::switch(id, "its id is also an edge's end"));
+            }
+            if !s.value.is_finite() {
+                return Err(GraphError::switch(id, "its value is not finite"));
+            }
+            if let Some((mean, information)) = s.prior {
+                if !mean.is_finite() {
+                    return Err(GraphError::switch(
+                        id,
+                        "the mean of its prior is not finite",
+                    ));
+                }
+                if !(information > 0.0 && information.is_finite()) {
+                    return Err(GraphError::switch(
+                        id,
+                        format!(
+                            "the information of its prior is {information}, not a finite \
+                             positive number"
+                        ),
+                    ));
+                }
             }
         }
         Ok(())
@@ -440,7 +560,7 @@ impl PoseGraph {
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("{place}: {message}")]
 pub struct GraphError {
-    /// The vertex concerned, if the problem is about one vertex.
+    /// The vertex (or switch) concerned, if the problem is about one vertex (or switch).
     pub vertex: Option<u64>,
     /// The index in [`PoseGraph::edges`] of the edge concerned, if any.
     pub edge: Option<usize>,
@@ -465,6 +585,15 @@ impl GraphError {
             edge: None,
             message: message.into(),
             place: Place(format!("vertex {id}")),
+        }
+    }
+
+    fn switch(id: u64, message: impl Into<String>) -> Self {
+        Self {
+            vertex: Some(id),
+            edge: None,
+            message: message.into(),
+            place: Place(format!("switch {id}")),
         }
     }
 

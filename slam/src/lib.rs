@@ -6,22 +6,28 @@
 //!
 //! | module | what |
 //! | --- | --- |
-//! | [`graph`] | the data model: vertices, edges, fixed ids |
+//! | [`graph`] | the data model: vertices, edges, fixed ids, Vertigo's switches and robust tags |
 //! | [`io`] | g2o and TORO files, TUM/KITTI trajectories, ground-truth poses |
 //! | [`posegraph`] | graph → problem (error conventions, anchoring) and back |
+//! | [`robust`] | robust methods on chosen edges, outlier verdicts, precision and recall |
 //! | [`init`] | initial guesses: file, spanning tree, chordal relaxation |
 //! | [`metrics`] | ATE and RPE with Umeyama alignment |
 //! | [`plot`] | trajectory pictures |
 //! | [`synthetic`] | simulated pose graphs with ground truth |
+//! | [`calib`] | sensor models with calibration variables, covariance variables, the four formulations |
+//! | [`corrupt`] | outlier loop closures as Vertigo's `generateDataset.py` draws them |
 //!
 //! The `sextant` program (`src/main.rs`) puts them together.
 
+pub mod calib;
+pub mod corrupt;
 pub mod graph;
 pub mod init;
 pub mod io;
 pub mod metrics;
 pub mod plot;
 pub mod posegraph;
+pub mod robust;
 pub mod synthetic;
 
 /// Everything that can go wrong in this crate.
@@ -36,6 +42,9 @@ pub enum SlamError {
     /// A noise model could not be built.
     #[error(transparent)]
     Noise(#[from] sextant_core::NoiseError),
+    /// Outliers could not be added ([`corrupt::corrupt`]).
+    #[error(transparent)]
+    Corrupt(#[from] corrupt::CorruptError),
     /// The graph is inconsistent.
     #[error("{message}")]
     Graph {

@@ -1,5 +1,7 @@
 //! `sextant`: optimise, evaluate and draw pose graphs.
 
+mod calibrate_command;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -9,15 +11,22 @@ use clap::{Parser, Subcommand, ValueEnum};
 use sextant_core::linear::{
     ConjugateGradient, DenseCholesky, LinearSolver, SparseCholesky, SparseLdlt, SparseQr,
 };
-use sextant_core::{Dogleg, GaussNewton, IterationRecord, LevenbergMarquardt, Options, Summary};
+use sextant_core::{
+    Dogleg, GaussNewton, IterationRecord, LevenbergMarquardt, Options, Problem, Summary,
+};
 use sextant_manifolds::Se3;
 use sextant_slam::SlamError;
+use sextant_slam::corrupt::{
+    CorruptOptions, DEFAULT_GROUP_SIZE, OutlierInformation, OutlierMode, corrupt, outliers_path,
+    write_outliers,
+};
 use sextant_slam::graph::{PoseGraph, Vertex};
 use sextant_slam::init::{Initialization, initial_values};
 use sextant_slam::io::{self, Format, ReadOptions};
-use sextant_slam::metrics::{Alignment, TrajectoryErrors, evaluate};
+use sextant_slam::metrics::{Alignment, TrajectoryErrors, evaluate, matched};
 use sextant_slam::plot::{PlotData, plot_trajectories};
-use sextant_slam::posegraph::{ErrorConvention, build_problem, solution};
+use sextant_slam::posegraph::{ErrorConvention, solution};
+use sextant_slam::robust::{self, RobustMethod, Selection};
 
 #[derive(Parser)]
 #[command(
@@ -36,6 +45,19 @@ enum Command {
     Optimize(OptimizeArgs),
     /// Compare an estimated trajectory with a ground truth: ATE and RPE.
     Evaluate(EvaluateArgs),
+    /// Add outlier loop closures as Vertigo's generateDataset.py does, and list them in
+    /// OUTPUT.outliers.
+    Corrupt(CorruptArgs),
+    /// Simulate a calibration data set (raw sensor streams and ground truth).
+    Simulate(calibrate_command::SimulateArgs),
+    /// Estimate poses, calibration parameters and covariances from a calibration data set.
+    Calibrate(calibrate_command::CalibrateArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum RobustOnArg {
+    LoopClosures,
+    All,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -112,9 +134,57 @@ struct OptimizeArgs {
     /// A ground truth (g2o vertices, or one "x y θ" line per pose) to compute ATE and RPE.
     #[arg(long)]
     ground_truth: Option<PathBuf>,
+    /// A robust method for the edges --robust-on picks: none, huber:K, cauchy:K, gm:K,
+    /// tukey:K, dcs:PHI, sc[:SIGMA], sc-sigmoid, dce, cdce, maxmix:W[:S], gnc-tls, gnc-gm.
+    /// With none, edges the file itself makes robust (Vertigo's switchable and max-mixture
+    /// records) keep their method.
+    #[arg(long, default_value = "none")]
+    robust: RobustMethod,
+    /// Which edges --robust applies to: loop closures (edges between non-consecutive ids) or
+    /// all.
+    #[arg(long, value_enum, default_value = "loop-closures")]
+    robust_on: RobustOnArg,
     /// Print one JSON object with the results on stdout.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ModeArg {
+    Random,
+    Local,
+    Group,
+    LocalGroup,
+}
+
+#[derive(clap::Args)]
+struct CorruptArgs {
+    /// The pose graph (.g2o or .graph; the content decides when the extension does not).
+    input: PathBuf,
+    /// How many outlier edges to add (a group of G counts G; the last group is cut to fit).
+    #[arg(long)]
+    outliers: usize,
+    /// Where they go: both ends uniform (random), at most 20 poses apart (local), or groups of
+    /// consecutive edges placed either way (group, local-group).
+    #[arg(long, value_enum)]
+    mode: ModeArg,
+    /// The number of edges in a group (group and local-group modes).
+    #[arg(long, default_value_t = DEFAULT_GROUP_SIZE)]
+    group_size: usize,
+    /// The outliers' information: `diag:V` for V·I, or `copy` for the first loop closure's.
+    #[arg(long, default_value = "copy")]
+    information: OutlierInformation,
+    /// The seed of the random numbers (the same seed gives the same file).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Make every loop closure switchable (Vertigo's VERTEX_SWITCH, EDGE_SWITCH_PRIOR and
+    /// EDGE_SE2_SWITCHABLE / EDGE_SE3_SWITCHABLE records).
+    #[arg(long)]
+    switchable: bool,
+    /// Where to write the graph with the outliers (g2o; TORO for .graph); the outliers' edge
+    /// indices go to OUTPUT.outliers.
+    #[arg(short, long)]
+    output: PathBuf,
 }
 
 #[derive(clap::Args)]
@@ -140,6 +210,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Optimize(args) => optimize(args),
         Command::Evaluate(args) => evaluate_command(args),
+        Command::Corrupt(args) => corrupt_command(args),
+        Command::Simulate(args) => calibrate_command::simulate_command(args),
+        Command::Calibrate(args) => calibrate_command::calibrate_command(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -164,17 +237,6 @@ fn linear_solver(arg: SolverArg, threads: usize) -> Box<dyn LinearSolver> {
     }
 }
 
-/// Positions of the poses of `vertices` in id order, lifted to 3D.
-fn trajectory(vertices: &BTreeMap<u64, Vertex>) -> Vec<(u64, Se3)> {
-    vertices
-        .iter()
-        .filter_map(|(&id, v)| match v {
-            Vertex::Se2(x) => Some((id, io::se2_to_se3(x))),
-            Vertex::Se3(x) => Some((id, *x)),
-            _ => None,
-        })
-        .collect()
-}
 
 /// Reads a graph, with a progress bar on stderr for files over 4 MB.
 fn load(path: &Path, options: &ReadOptions) -> Result<io::Loaded, SlamError> {
@@ -191,38 +253,7 @@ fn load(path: &Path, options: &ReadOptions) -> Result<io::Loaded, SlamError> {
     Ok(loaded?)
 }
 
-/// Reads a trajectory from a g2o/TORO graph's vertices or from "x y θ" lines.
-fn read_trajectory(path: &Path) -> Result<Vec<(u64, Se3)>, SlamError> {
-    let head = std::fs::read(path).map_err(|e| SlamError::Graph {
-        message: format!("{}: {e}", path.display()),
-    })?;
-    let first = String::from_utf8_lossy(&head[..head.len().min(4096)])
-        .lines()
-        .map(str::trim)
-        .find(|l| !l.is_empty() && !l.starts_with('#'))
-        .unwrap_or_default()
-        .to_string();
-    if first.starts_with(|c: char| c.is_ascii_alphabetic()) {
-        let loaded = io::read_graph(path, &ReadOptions::default())?;
-        Ok(trajectory(&loaded.graph.vertices))
-    } else {
-        let poses = io::read_poses_xyt(path)?;
-        Ok(poses
-            .iter()
-            .enumerate()
-            .map(|(i, x)| (i as u64, io::se2_to_se3(x)))
-            .collect())
-    }
-}
 
-/// Pairs the poses of `estimate` with those of `truth` by id.
-fn matched(estimate: &[(u64, Se3)], truth: &[(u64, Se3)]) -> (Vec<Se3>, Vec<Se3>) {
-    let by_id: BTreeMap<u64, Se3> = truth.iter().copied().collect();
-    estimate
-        .iter()
-        .filter_map(|(id, x)| by_id.get(id).map(|t| (*x, *t)))
-        .unzip()
-}
 
 fn iteration_line(r: &IterationRecord, start: Instant) -> String {
     format!(
@@ -264,8 +295,12 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
         ErrorArg::G2o => ErrorConvention::G2o,
         ErrorArg::Lie => ErrorConvention::Lie,
     };
-    let mut built = build_problem(&graph, &initial, convention, &name)?;
-    if let Some(id) = built.anchored {
+    let selection = match args.robust_on {
+        RobustOnArg::LoopClosures => Selection::LoopClosures,
+        RobustOnArg::All => Selection::All,
+    };
+    let mut rp = robust::build(&graph, &initial, convention, &name, args.robust, selection)?;
+    if let Some(id) = rp.built.anchored {
         eprintln!("no vertex is fixed: anchoring the first pose ({id})");
     }
     let opts = Options {
@@ -275,10 +310,12 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
     };
     let solver = linear_solver(args.linear_solver, args.threads);
     eprintln!(
-        "{name}: {} variables, {} factors, {} error convention",
-        built.problem.num_variables(),
-        built.problem.num_factors(),
-        convention.name()
+        "{name}: {} variables, {} factors, {} error convention, {} robust edges ({})",
+        rp.built.problem.num_variables(),
+        rp.built.problem.num_factors(),
+        convention.name(),
+        rp.robust.len(),
+        args.robust
     );
     eprintln!("iter              χ²          Δχ²     |step|    damping  time[s]");
     let t0 = Instant::now();
@@ -287,27 +324,55 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
         true
     };
     let solve_start = Instant::now();
-    let summary: Summary = match args.optimizer {
-        OptimizerArg::Lm => LevenbergMarquardt::new(opts)
-            .with_linear_solver(solver)
-            .with_observer(observer)
-            .optimize(&mut built.problem)?,
-        OptimizerArg::Gn => GaussNewton::new(opts)
-            .with_linear_solver(solver)
-            .with_observer(observer)
-            .optimize(&mut built.problem)?,
-        OptimizerArg::Dogleg => Dogleg::new(opts)
-            .with_linear_solver(solver)
-            .with_observer(observer)
-            .optimize(&mut built.problem)?,
+    type Solve = Box<dyn FnMut(&mut Problem) -> Result<Summary, sextant_core::Error>>;
+    let mut run: Solve = match args.optimizer {
+        OptimizerArg::Lm => {
+            let mut o = LevenbergMarquardt::new(opts)
+                .with_linear_solver(solver)
+                .with_observer(observer);
+            Box::new(move |p| o.optimize(p))
+        }
+        OptimizerArg::Gn => {
+            let mut o = GaussNewton::new(opts)
+                .with_linear_solver(solver)
+                .with_observer(observer);
+            Box::new(move |p| o.optimize(p))
+        }
+        OptimizerArg::Dogleg => {
+            let mut o = Dogleg::new(opts)
+                .with_linear_solver(solver)
+                .with_observer(observer);
+            Box::new(move |p| o.optimize(p))
+        }
     };
+    let summaries = rp.optimize(&mut run)?;
+    let iterations: usize = summaries.iter().map(|s| s.iterations.len()).sum();
+    let mut summary: Summary = summaries
+        .last()
+        .cloned()
+        .ok_or_else(|| SlamError::Graph {
+            message: "the optimiser did not run".into(),
+        })?;
+    if let Some(first) = summaries.first() {
+        summary.initial_chi2 = first.initial_chi2;
+        summary.initial_cost = first.initial_cost;
+    }
+    let rejected = rp.rejected(&graph)?;
+    if !rp.robust.is_empty() {
+        eprintln!(
+            "{} of {} robust edges rejected (scale < 0.5)",
+            rejected.len(),
+            rp.robust.len()
+        );
+    }
+    let built = &rp.built;
     let solve_seconds = solve_start.elapsed().as_secs_f64();
     let result = solution(&built.problem, &initial)?;
     eprintln!(
         "χ² {:.6} -> {:.6} in {} iterations, {:.3} s ({:?}, {} convention)",
         summary.initial_chi2,
         summary.final_chi2,
-        summary.iterations.len(),
+        iterations,
         solve_seconds,
         summary.termination,
         convention.name()
@@ -317,8 +382,8 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
     }
     let errors = match &args.ground_truth {
         Some(gt) => {
-            let truth = read_trajectory(gt)?;
-            let (est, gt) = matched(&trajectory(&result), &truth);
+            let truth = io::read_trajectory(gt)?;
+            let (est, gt) = matched(&io::trajectory(&result), &truth);
             let align = if graph.is_3d() {
                 Alignment::Se3
             } else {
@@ -348,13 +413,16 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
             "error_convention": convention.name(),
             "optimizer": summary.optimizer,
             "linear_solver": summary.linear_solver,
-            "iterations": summary.iterations.len(),
-            "accepted_steps": summary.accepted_steps(),
+            "iterations": iterations,
+            "accepted_steps": summaries.iter().map(Summary::accepted_steps).sum::<usize>(),
+            "robust": args.robust.to_string(),
+            "robust_edges": rp.robust.len(),
+            "rejected": rejected,
             "termination": format!("{:?}", summary.termination),
             "solve_seconds": solve_seconds,
             "setup_seconds": summary.setup_seconds,
-            "linearize_seconds": summary.iterations.iter().map(|r| r.linearize_seconds).sum::<f64>(),
-            "linear_solver_seconds": summary.iterations.iter().map(|r| r.solve_seconds).sum::<f64>(),
+            "linearize_seconds": summaries.iter().flat_map(|s| &s.iterations).map(|r| r.linearize_seconds).sum::<f64>(),
+            "linear_solver_seconds": summaries.iter().flat_map(|s| &s.iterations).map(|r| r.solve_seconds).sum::<f64>(),
             "total_seconds": start.elapsed().as_secs_f64(),
             "anchored": built.anchored,
             "repaired_information": loaded.repaired_information,
@@ -370,7 +438,7 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
 }
 
 #[allow(clippy::print_stdout)]
-fn print_json(value: &serde_json::Value) {
+pub(crate) fn print_json(value: &serde_json::Value) {
     println!("{value}");
 }
 
@@ -386,14 +454,14 @@ fn write_output(
         .to_ascii_lowercase();
     match ext.as_str() {
         "tum" => {
-            let poses: Vec<(f64, Se3)> = trajectory(result)
+            let poses: Vec<(f64, Se3)> = io::trajectory(result)
                 .into_iter()
                 .map(|(id, x)| (id as f64, x))
                 .collect();
             io::write_tum(&poses, out)?;
         }
         "kitti" => {
-            let poses: Vec<Se3> = trajectory(result).into_iter().map(|(_, x)| x).collect();
+            let poses: Vec<Se3> = io::trajectory(result).into_iter().map(|(_, x)| x).collect();
             io::write_kitti(&poses, out)?;
         }
         _ => {
@@ -419,7 +487,7 @@ fn plot_data(
     convention: ErrorConvention,
 ) -> PlotData {
     let pos = |v: &BTreeMap<u64, Vertex>| -> Vec<[f64; 3]> {
-        trajectory(v)
+        io::trajectory(v)
             .iter()
             .map(|(_, x)| {
                 let t = x.translation();
@@ -427,7 +495,7 @@ fn plot_data(
             })
             .collect()
     };
-    let index: BTreeMap<u64, usize> = trajectory(result)
+    let index: BTreeMap<u64, usize> = io::trajectory(result)
         .iter()
         .enumerate()
         .map(|(i, (id, _))| (*id, i))
@@ -457,8 +525,8 @@ fn plot_data(
 }
 
 fn evaluate_command(args: EvaluateArgs) -> Result<(), SlamError> {
-    let est = read_trajectory(&args.estimate)?;
-    let truth = read_trajectory(&args.ground_truth)?;
+    let est = io::read_trajectory(&args.estimate)?;
+    let truth = io::read_trajectory(&args.ground_truth)?;
     let (e, t) = matched(&est, &truth);
     let align = match args.align {
         AlignArg::None => Alignment::None,
@@ -491,6 +559,62 @@ fn evaluate_command(args: EvaluateArgs) -> Result<(), SlamError> {
         );
         print_text(&table);
     }
+    Ok(())
+}
+
+fn corrupt_command(args: CorruptArgs) -> Result<(), SlamError> {
+    let name = args.input.display().to_string();
+    let loaded = load(&args.input, &ReadOptions::default())?;
+    for w in &loaded.warnings {
+        log::warn!("{w}");
+    }
+    let mode = match args.mode {
+        ModeArg::Random => OutlierMode::Random,
+        ModeArg::Local => OutlierMode::Local,
+        ModeArg::Group => OutlierMode::Group,
+        ModeArg::LocalGroup => OutlierMode::LocalGroup,
+    };
+    let opts = CorruptOptions {
+        outliers: args.outliers,
+        mode,
+        group_size: args.group_size,
+        information: args.information,
+        seed: args.seed,
+        switchable: args.switchable,
+    };
+    let spoiled = corrupt(&loaded.graph, &opts)?;
+    let is_toro = args
+        .output
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("graph"));
+    let format = if is_toro { Format::Toro } else { Format::G2o };
+    io::write_graph(&spoiled.graph, &args.output, format)?;
+    let sidecar = outliers_path(&args.output);
+    write_outliers(&sidecar, &spoiled.outliers)?;
+    let groups = if mode.is_grouped() {
+        format!(", groups of {}", opts.group_size)
+    } else {
+        String::new()
+    };
+    eprintln!(
+        "{name}: added {} outlier edges ({mode}{groups}, information {}, seed {}) to its {} \
+         edges",
+        spoiled.outliers.len(),
+        opts.information,
+        opts.seed,
+        loaded.graph.edges.len(),
+    );
+    let switches = if opts.switchable {
+        format!(", {} switches", spoiled.graph.switches.len())
+    } else {
+        String::new()
+    };
+    eprintln!(
+        "wrote {} ({} edges{switches}); the outliers' edge indices are in {}",
+        args.output.display(),
+        spoiled.graph.edges.len(),
+        sidecar.display()
+    );
     Ok(())
 }
 

@@ -213,6 +213,16 @@ pub fn evaluate(
     })
 }
 
+/// Pairs the poses of `estimate` with those of `truth` by id, in `estimate`'s order; poses
+/// without a partner are left out.
+pub fn matched(estimate: &[(u64, Se3)], truth: &[(u64, Se3)]) -> (Vec<Se3>, Vec<Se3>) {
+    let by_id: std::collections::BTreeMap<u64, Se3> = truth.iter().copied().collect();
+    estimate
+        .iter()
+        .filter_map(|(id, x)| by_id.get(id).map(|t| (*x, *t)))
+        .unzip()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -267,3 +277,4 @@ mod tests {
         assert!((stats.rmse - 7.5f64.sqrt()).abs() < 1e-15);
     }
 }
+

@@ -1,4 +1,5 @@
-//! Pictures of trajectories before and after optimisation, as SVG or PNG.
+//! Pictures, as SVG or PNG: trajectories before and after optimisation, line charts (with
+//! bands) and paths coloured by a value.
 
 use std::path::Path;
 use std::sync::Once;
@@ -170,9 +171,20 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, data: &PlotData) -> Re
     root.present().map_err(|e| e.to_string())
 }
 
-/// Draws `data` into `path` (SVG or PNG by its extension), through a temporary file renamed at
-/// the end so a failure leaves no partial picture.
-pub fn plot_trajectories(data: &PlotData, path: &Path) -> Result<(), SlamError> {
+/// Something drawn onto any plotters backend.
+trait Drawable {
+    fn draw_on<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String>;
+}
+
+impl Drawable for PlotData {
+    fn draw_on<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String> {
+        draw(root, self)
+    }
+}
+
+/// Draws into `path` (SVG or PNG by its extension), through a temporary file renamed at the
+/// end so a failure leaves no partial picture.
+fn render(what: &impl Drawable, path: &Path, size: (u32, u32)) -> Result<(), SlamError> {
     register_font();
     let ext = path
         .extension()
@@ -190,13 +202,9 @@ pub fn plot_trajectories(data: &PlotData, path: &Path) -> Result<(), SlamError> 
         .suffix(&format!(".{ext}"))
         .tempfile_in(dir)
         .map_err(|e| fail(e.to_string()))?;
-    let size = (1400, if data.three_d { 1300 } else { 700 });
     match ext.as_str() {
-        "svg" => draw(SVGBackend::new(tmp.path(), size).into_drawing_area(), data),
-        "png" => draw(
-            BitMapBackend::new(tmp.path(), size).into_drawing_area(),
-            data,
-        ),
+        "svg" => what.draw_on(SVGBackend::new(tmp.path(), size).into_drawing_area()),
+        "png" => what.draw_on(BitMapBackend::new(tmp.path(), size).into_drawing_area()),
         other => Err(format!(
             "unknown picture format `.{other}` (use .svg or .png)"
         )),
@@ -204,4 +212,208 @@ pub fn plot_trajectories(data: &PlotData, path: &Path) -> Result<(), SlamError> 
     .map_err(fail)?;
     tmp.persist(path).map_err(|e| fail(e.to_string()))?;
     Ok(())
+}
+
+/// Draws `data` into `path` (SVG or PNG by its extension), atomically.
+pub fn plot_trajectories(data: &PlotData, path: &Path) -> Result<(), SlamError> {
+    render(data, path, (1400, if data.three_d { 1300 } else { 700 }))
+}
+
+/// One line of a [`LineChart`], with an optional band around it (e.g. ±3σ).
+#[derive(Clone, Debug, Default)]
+pub struct Series {
+    /// The legend entry.
+    pub name: String,
+    /// The (x, y) points in order.
+    pub points: Vec<(f64, f64)>,
+    /// (x, lower, upper) of the band, if any.
+    pub band: Option<Vec<(f64, f64, f64)>>,
+}
+
+/// A chart of lines against a common x axis.
+#[derive(Clone, Debug, Default)]
+pub struct LineChart {
+    /// The title.
+    pub title: String,
+    /// The x axis' label.
+    pub x_label: String,
+    /// The y axis' label.
+    pub y_label: String,
+    /// The lines.
+    pub series: Vec<Series>,
+    /// A logarithmic x axis (values ≤ 0 are drawn at the smallest positive one).
+    pub log_x: bool,
+}
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+impl LineChart {
+    fn bounds(&self) -> ((f64, f64), (f64, f64)) {
+        let (mut x, mut y) = ((f64::INFINITY, f64::NEG_INFINITY), (f64::INFINITY, f64::NEG_INFINITY));
+        let mut add = |px: f64, py: f64| {
+            if px.is_finite() && py.is_finite() && (!self.log_x || px > 0.0) {
+                x = (x.0.min(px), x.1.max(px));
+                y = (y.0.min(py), y.1.max(py));
+            }
+        };
+        for s in &self.series {
+            s.points.iter().for_each(|&(a, b)| add(a, b));
+            for &(a, lo, hi) in s.band.iter().flatten() {
+                add(a, lo);
+                add(a, hi);
+            }
+        }
+        if !x.0.is_finite() {
+            return ((1.0, 10.0), (0.0, 1.0));
+        }
+        let pad = |(lo, hi): (f64, f64)| {
+            let d = (hi - lo).abs().max(1e-9 * hi.abs().max(1.0));
+            (lo - 0.05 * d, hi + 0.05 * d)
+        };
+        let x = if self.log_x {
+            (x.0, x.1.max(x.0 * 1.0001))
+        } else {
+            pad(x)
+        };
+        (x, pad(y))
+    }
+}
+
+impl Drawable for LineChart {
+    fn draw_on<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String> {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let ((x0, x1), (y0, y1)) = self.bounds();
+        let mut builder = ChartBuilder::on(&root);
+        builder
+            .caption(&self.title, ("sans-serif", 20))
+            .margin(14)
+            .x_label_area_size(40)
+            .y_label_area_size(60);
+        let floor = x0;
+        let fix = |x: f64| if self.log_x { x.max(floor) } else { x };
+        macro_rules! body {
+            ($chart:expr) => {{
+                let mut chart = $chart;
+                chart
+                    .configure_mesh()
+                    .x_desc(self.x_label.as_str())
+                    .y_desc(self.y_label.as_str())
+                    .draw()
+                    .map_err(|e| e.to_string())?;
+                for (k, s) in self.series.iter().enumerate() {
+                    let color = PALETTE[k % PALETTE.len()];
+                    if let Some(band) = &s.band {
+                        let mut outline: Vec<(f64, f64)> =
+                            band.iter().map(|&(x, lo, _)| (fix(x), lo)).collect();
+                        outline.extend(band.iter().rev().map(|&(x, _, hi)| (fix(x), hi)));
+                        chart
+                            .draw_series(std::iter::once(Polygon::new(outline, color.mix(0.18))))
+                            .map_err(|e| e.to_string())?;
+                    }
+                    chart
+                        .draw_series(LineSeries::new(
+                            s.points.iter().map(|&(x, y)| (fix(x), y)),
+                            color.stroke_width(2),
+                        ))
+                        .map_err(|e| e.to_string())?
+                        .label(s.name.as_str())
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                        });
+                    chart
+                        .draw_series(s.points.iter().map(|&(x, y)| {
+                            Circle::new((fix(x), y), 3, color.filled())
+                        }))
+                        .map_err(|e| e.to_string())?;
+                }
+                chart
+                    .configure_series_labels()
+                    .position(SeriesLabelPosition::UpperLeft)
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .label_font(("sans-serif", 13))
+                    .draw()
+                    .map_err(|e| e.to_string())?;
+            }};
+        }
+        if self.log_x {
+            body!(builder
+                .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
+                .map_err(|e| e.to_string())?);
+        } else {
+            body!(builder
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(|e| e.to_string())?);
+        }
+        root.present().map_err(|e| e.to_string())
+    }
+}
+
+/// Draws `chart` into `path` (SVG or PNG by its extension), atomically.
+pub fn plot_lines(chart: &LineChart, path: &Path) -> Result<(), SlamError> {
+    render(chart, path, (1000, 650))
+}
+
+/// A path whose points are coloured by a value (a calibration parameter along the
+/// trajectory): the seed's "calibrated parameters shown topologically on the map".
+#[derive(Clone, Debug, Default)]
+pub struct ColouredPath {
+    /// The title.
+    pub title: String,
+    /// What the colour means, with its unit.
+    pub label: String,
+    /// (x, y, value) per point.
+    pub points: Vec<(f64, f64, f64)>,
+}
+
+impl Drawable for ColouredPath {
+    fn draw_on<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String> {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let xy: Vec<[f64; 3]> = self.points.iter().map(|p| [p.0, p.1, 0.0]).collect();
+        let (wpx, hpx) = root.dim_in_pixel();
+        let (xr, yr) = ranges(&[&xy], 0, 1, (wpx as f64 - 70.0) / (hpx as f64 - 80.0));
+        let (lo, hi) = self
+            .points
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.2), b.max(p.2)));
+        let span = (hi - lo).max(1e-12);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("{} ({}: {lo:.5} blue to {hi:.5} red)", self.title, self.label),
+                ("sans-serif", 18),
+            )
+            .margin(12)
+            .x_label_area_size(35)
+            .y_label_area_size(50)
+            .build_cartesian_2d(xr, yr)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("x [m]")
+            .y_desc("y [m]")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(self.points.iter().map(|&(x, y, v)| {
+                let s = (v - lo) / span;
+                let c = RGBColor((255.0 * s) as u8, 40, (255.0 * (1.0 - s)) as u8);
+                Circle::new((x, y), 2, c.filled())
+            }))
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())
+    }
+}
+
+/// Draws `path` into `file` (SVG or PNG by its extension), atomically.
+pub fn plot_coloured_path(path: &ColouredPath, file: &Path) -> Result<(), SlamError> {
+    render(path, file, (900, 800))
 }

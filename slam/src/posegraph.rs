@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 
 use nalgebra::{Vector2, Vector3};
-use sextant_core::{AutoDiff, FactorId, Key, NoiseModel, Problem, RobustMode};
+use sextant_core::{AutoDiff, Factor, FactorId, Key, NoiseModel, Problem, RobustMode};
 use sextant_factors::{Between, G2oChart, LogChart, RelativePosition};
 use sextant_manifolds::{Se2, Se3};
 
@@ -54,7 +54,8 @@ pub struct Built {
     pub anchored: Option<u64>,
 }
 
-fn noise(edge: &Edge, path: &str) -> Result<NoiseModel, SlamError> {
+/// The noise model of `edge` (its information matrix), with errors naming `path` and the line.
+pub fn edge_noise(edge: &Edge, path: &str) -> Result<NoiseModel, SlamError> {
     NoiseModel::from_information(edge.information.clone()).map_err(|e| SlamError::Graph {
         message: format!("{path}:{}: information matrix: {e}", edge.line),
     })
@@ -69,6 +70,58 @@ pub fn build_problem(
     convention: ErrorConvention,
     path: &str,
 ) -> Result<Built, SlamError> {
+    build_problem_with(
+        graph,
+        initial,
+        convention,
+        path,
+        |problem, _, _, factor, noise| Ok(problem.add_entry(factor, noise, None)?),
+    )
+}
+
+/// The factor of `edge` in `convention`, before its noise model.
+pub fn edge_factor(edge: &Edge, convention: ErrorConvention) -> Box<dyn Factor> {
+    let (i, j) = (pose_key(edge.from), pose_key(edge.to));
+    match (&edge.measurement, convention) {
+        (Measurement::Se2(z), ErrorConvention::G2o) => {
+            Box::new(Between::<Se2, G2oChart>::new(i, j, *z))
+        }
+        (Measurement::Se2(z), ErrorConvention::Lie) => {
+            Box::new(Between::<Se2, LogChart>::new(i, j, *z))
+        }
+        (Measurement::Se3(z), ErrorConvention::G2o) => {
+            Box::new(Between::<Se3, G2oChart>::new(i, j, *z))
+        }
+        (Measurement::Se3(z), ErrorConvention::Lie) => {
+            Box::new(Between::<Se3, LogChart>::new(i, j, *z))
+        }
+        (Measurement::Point2(z), _) => Box::new(AutoDiff::new(
+            [i, point_key(edge.to)],
+            RelativePosition::<Se2>::new(*z),
+        )),
+        (Measurement::Point3(z), _) => Box::new(AutoDiff::new(
+            [i, point_key(edge.to)],
+            RelativePosition::<Se3>::new(*z),
+        )),
+    }
+}
+
+/// [`build_problem`] with the insertion of each edge's factor left to `add`, which receives
+/// the problem, the edge's index and the edge, its factor and its noise model, and returns
+/// the id of what it added: how robust wrappers are put around chosen edges.
+pub fn build_problem_with(
+    graph: &PoseGraph,
+    initial: &BTreeMap<u64, Vertex>,
+    convention: ErrorConvention,
+    path: &str,
+    mut add: impl FnMut(
+        &mut Problem,
+        usize,
+        &Edge,
+        Box<dyn Factor>,
+        NoiseModel,
+    ) -> Result<FactorId, SlamError>,
+) -> Result<Built, SlamError> {
     let mut problem = Problem::new();
     for (&id, v) in initial {
         match v {
@@ -80,32 +133,11 @@ pub fn build_problem(
     }
     let mut edge_of = BTreeMap::new();
     for (index, edge) in graph.edges.iter().enumerate() {
-        let (i, j) = (pose_key(edge.from), pose_key(edge.to));
-        let n = noise(edge, path)?;
-        let id = match (&edge.measurement, convention) {
-            (Measurement::Se2(z), ErrorConvention::G2o) => {
-                problem.add_factor(Between::<Se2, G2oChart>::new(i, j, *z), n)
+        let n = edge_noise(edge, path)?;
+        let id = add(&mut problem, index, edge, edge_factor(edge, convention), n).map_err(|e| {
+            SlamError::Graph {
+                message: format!("{path}:{}: {e}", edge.line),
             }
-            (Measurement::Se2(z), ErrorConvention::Lie) => {
-                problem.add_factor(Between::<Se2, LogChart>::new(i, j, *z), n)
-            }
-            (Measurement::Se3(z), ErrorConvention::G2o) => {
-                problem.add_factor(Between::<Se3, G2oChart>::new(i, j, *z), n)
-            }
-            (Measurement::Se3(z), ErrorConvention::Lie) => {
-                problem.add_factor(Between::<Se3, LogChart>::new(i, j, *z), n)
-            }
-            (Measurement::Point2(z), _) => problem.add_factor(
-                AutoDiff::new([i, point_key(edge.to)], RelativePosition::<Se2>::new(*z)),
-                n,
-            ),
-            (Measurement::Point3(z), _) => problem.add_factor(
-                AutoDiff::new([i, point_key(edge.to)], RelativePosition::<Se3>::new(*z)),
-                n,
-            ),
-        }
-        .map_err(|e| SlamError::Graph {
-            message: format!("{path}:{}: {e}", edge.line),
         })?;
         edge_of.insert(id, index);
     }

@@ -211,3 +211,91 @@ fn every_optimizer_and_solver_reaches_the_optimum() {
         assert!(c <= best * 1.001, "{args:?}: χ² {c} vs {best}");
     }
 }
+
+fn json_of(out: &Output) -> serde_json::Value {
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// The demo graph with 50 random false loop closures: least squares is bent by metres,
+/// GNC-TLS and DCS are not, GNC rejects exactly the outliers, and a switchable file written by
+/// `corrupt --switchable` solves with its own switches and no `--robust`.
+#[test]
+fn robust_methods_survive_a_corrupted_graph() {
+    let dir = tempfile::tempdir().unwrap();
+    let corrupted = dir.path().join("corrupted.g2o");
+    let gt = data("manhattan1000_groundtruth.g2o");
+    let out = sextant(&[
+        "corrupt",
+        data("manhattan1000.g2o").to_str().unwrap(),
+        "--outliers",
+        "50",
+        "--mode",
+        "random",
+        "--seed",
+        "1",
+        "-o",
+        corrupted.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let outliers: Vec<u64> = std::fs::read_to_string(dir.path().join("corrupted.g2o.outliers"))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| l.trim().parse().unwrap())
+        .collect();
+    assert_eq!(outliers.len(), 50);
+    let run = |robust: &str, file: &Path| {
+        json_of(&sextant(&[
+            "optimize",
+            file.to_str().unwrap(),
+            "--robust",
+            robust,
+            "--ground-truth",
+            gt.to_str().unwrap(),
+            "--json",
+        ]))
+    };
+    let l2 = run("none", &corrupted);
+    let l2_ate = l2["ate_rmse"].as_f64().unwrap();
+    assert!(l2_ate > 2.0, "L2 ATE {l2_ate}");
+    assert_eq!(l2["rejected"].as_array().unwrap().len(), 0);
+
+    let gnc = run("gnc-tls", &corrupted);
+    assert!(gnc["ate_rmse"].as_f64().unwrap() < 0.15, "{gnc}");
+    let rejected: Vec<u64> = gnc["rejected"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    let hits = rejected.iter().filter(|r| outliers.contains(r)).count();
+    assert_eq!(hits, 50, "recall: {rejected:?}");
+    assert!(rejected.len() <= 55, "precision: {} rejected", rejected.len());
+
+    let dcs = run("dcs:1", &corrupted);
+    assert!(dcs["ate_rmse"].as_f64().unwrap() < 0.3, "{dcs}");
+
+    let switchable = dir.path().join("switchable.g2o");
+    let out = sextant(&[
+        "corrupt",
+        data("manhattan1000.g2o").to_str().unwrap(),
+        "--outliers",
+        "50",
+        "--mode",
+        "group",
+        "--seed",
+        "2",
+        "--switchable",
+        "-o",
+        switchable.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let sc = run("none", &switchable);
+    assert!(sc["robust_edges"].as_u64().unwrap() > 50, "{sc}");
+    assert!(sc["ate_rmse"].as_f64().unwrap() < 1.0, "{sc}");
+
+    let bad = sextant(&["optimize", corrupted.to_str().unwrap(), "--robust", "huber"]);
+    assert!(!bad.status.success());
+    assert!(text(&bad.stderr).contains("needs a parameter"), "{}", text(&bad.stderr));
+}

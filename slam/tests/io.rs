@@ -14,12 +14,15 @@ use nalgebra::{DMatrix, Vector2, Vector3};
 use proptest::prelude::*;
 use proptest::sample::Index;
 use sextant_manifolds::{Se2, Se3};
-use sextant_slam::graph::{Edge, Measurement, PoseGraph, Vertex, is_positive_definite};
+use sextant_slam::graph::{
+    Edge, Measurement, PoseGraph, RobustTag, Switch, Vertex, is_positive_definite,
+};
 use sextant_slam::io::{
     FileError, FileErrorKind, Format, Loaded, ReadOptions, parse_graph, parse_graph_bytes,
     read_graph, read_graph_with_progress, read_poses_xyt, se2_to_se3, write_atomically,
     write_graph, write_graph_to, write_kitti, write_tum,
 };
+use sextant_slam::posegraph::{ErrorConvention, build_problem, chi2};
 
 // ---------------------------------------------------------------------------------------------
 // helpers
@@ -1032,6 +1035,627 @@ proptest! {
         prop_assert!((p.rotation().cos() - q.rotation().cos()).abs() <= 4.5e-16);
         prop_assert!((p.rotation().sin() - q.rotation().sin()).abs() <= 4.5e-16);
         prop_assert_eq!(round_trip(&once, Format::G2o), once);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Vertigo's robust records: switches, switch priors, switchable and max-mixture edges
+
+const VERTIGO_2D: &str = "\
+VERTEX_SE2 0 0 0 0
+VERTEX_SE2 1 1 0 0
+VERTEX_SE2 2 2 0 0
+VERTEX_SE2 3 3 0.1 0.05
+EDGE_SWITCH_PRIOR 4 1 1
+EDGE_SE2 0 1 1 0 0 44.7 0 0 44.7 0 44.7
+EDGE_SE2 1 2 1 0 0 44.7 0 0 44.7 0 44.7
+EDGE_SE2 2 3 1 0 0 44.7 0 0 44.7 0 44.7
+VERTEX_SWITCH 4 1
+EDGE_SE2_SWITCHABLE 0 2 4 2 0 0 10 0 0 10 0 20
+VERTEX_SWITCH 5 0.25
+EDGE_SE2_SWITCHABLE 3 0 5 -3 0 0 10 0 0 10 0 20
+EDGE_SE2_MAXMIX 1 3 1e-7 2 0.1 0.05 10 1 0 10 0 20
+";
+
+const INFO6: &str = "100 0 0 0 0 0 100 0 0 0 0 100 0 0 0 400 0 0 400 0 400";
+
+fn vertigo_3d() -> String {
+    format!(
+        "VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\n\
+         VERTEX_SE3:QUAT 1 1 0 0 0 0 0 1\n\
+         VERTEX_SE3:QUAT 2 2 0 0.5 0 0 0.0998334 0.9950042\n\
+         EDGE_SE3:QUAT 0 1 1 0 0 0 0 0 1 {INFO6}\n\
+         EDGE_SE3:QUAT 1 2 1 0 0.5 0 0 0.0998334 0.9950042 {INFO6}\n\
+         VERTEX_SWITCH 3 1\n\
+         EDGE_SWITCH_PRIOR 3 1 1\n\
+         EDGE_SE3_SWITCHABLE 0 2 3 2 0 0.5 0 0 0.0998334 0.9950042 {INFO6}\n\
+         EDGE_SE3:QUAT_SWITCHABLE 2 0 3 -2 0 0 0 0 0 1 {INFO6}\n"
+    )
+}
+
+#[test]
+fn vertigo_2d_reads_and_round_trips() {
+    let l = parse(VERTIGO_2D);
+    assert!(l.warnings.is_empty(), "{:?}", l.warnings);
+    let g = &l.graph;
+    assert_eq!(g.vertices.len(), 4, "switches are not vertices");
+    assert_eq!(g.pose_ids(), vec![0, 1, 2, 3]);
+    assert_eq!(g.edges.len(), 6);
+    assert_eq!(g.loop_closures().count(), 3);
+    assert_eq!(g.switches.len(), 2);
+    // The prior came before its switch (line 5 vs 9).
+    assert_eq!(
+        g.switches[&4],
+        Switch {
+            value: 1.0,
+            prior: Some((1.0, 1.0)),
+            line: 9
+        }
+    );
+    assert_eq!(g.switches[&4].line, 9);
+    assert_eq!(g.switches[&5].value, 0.25);
+    assert_eq!(g.switches[&5].prior, None);
+    let tags: Vec<Option<RobustTag>> = g.edges.iter().map(|e| e.robust).collect();
+    assert_eq!(
+        tags,
+        vec![
+            None,
+            None,
+            None,
+            Some(RobustTag::Switchable { switch: 4 }),
+            Some(RobustTag::Switchable { switch: 5 }),
+            Some(RobustTag::MaxMixture { weight: 1e-7 }),
+        ]
+    );
+    let e = &g.edges[5];
+    assert_eq!((e.from, e.to, e.line), (1, 3, 13));
+    assert_eq!(e.information[(0, 1)], 1.0);
+    assert_eq!(e.information[(2, 2)], 20.0);
+    assert!(g.validate().is_ok(), "{:?}", g.validate());
+
+    let text = to_text(g, Format::G2o);
+    let lines: Vec<&str> = text.lines().collect();
+    // Vertigo's layout: the poses, the switches, their priors, then the edges in order.
+    assert!(lines[3].starts_with("VERTEX_SE2 3 "), "{text}");
+    assert_eq!(lines[4], "VERTEX_SWITCH 4 1");
+    assert_eq!(lines[5], "VERTEX_SWITCH 5 0.25");
+    assert_eq!(lines[6], "EDGE_SWITCH_PRIOR 4 1 1");
+    assert_eq!(lines[10], "EDGE_SE2_SWITCHABLE 0 2 4 2 0 0 10 0 0 10 0 20");
+    assert_eq!(lines[11], "EDGE_SE2_SWITCHABLE 3 0 5 -3 0 0 10 0 0 10 0 20");
+    assert!(
+        lines[12].starts_with("EDGE_SE2_MAXMIX 1 3 1e-7 2 0.1 0.05 10 1 0 10 0 20"),
+        "{text}"
+    );
+    assert_eq!(&round_trip(g, Format::G2o), g);
+    // Equality sees the tags and the switches.
+    let mut plain = g.clone();
+    plain.edges[3].robust = None;
+    assert_ne!(&plain, g);
+    let mut other = g.clone();
+    other.switches.get_mut(&5).unwrap().value = 0.5;
+    assert_ne!(&other, g);
+}
+
+#[test]
+fn vertigo_3d_reads_and_round_trips_under_both_tags() {
+    let l = parse(&vertigo_3d());
+    assert!(l.warnings.is_empty(), "{:?}", l.warnings);
+    let g = &l.graph;
+    assert!(g.is_3d());
+    assert_eq!(g.switches.len(), 1);
+    assert_eq!(g.switches[&3].prior, Some((1.0, 1.0)));
+    // Vertigo's name and g2o's read the same; the two edges share one switch.
+    assert_eq!(g.edges[2].robust, Some(RobustTag::Switchable { switch: 3 }));
+    assert_eq!(g.edges[3].robust, Some(RobustTag::Switchable { switch: 3 }));
+    assert_eq!(g.edges[3].information[(5, 5)], 400.0);
+    match g.edges[2].measurement {
+        Measurement::Se3(p) => {
+            let [x, _, z, _, _, qz, qw] = p.to_translation_quaternion();
+            assert_eq!((x, z), (2.0, 0.5));
+            assert!((qz - 0.0998334).abs() < 1e-6 && qw > 0.99);
+        }
+        m => panic!("{m:?}"),
+    }
+    let text = to_text(g, Format::G2o);
+    assert_eq!(text.matches("EDGE_SE3_SWITCHABLE ").count(), 2, "{text}");
+    assert!(
+        text.contains("EDGE_SE3_SWITCHABLE 2 0 3 -2 0 0 0 0 0 1 100 0"),
+        "{text}"
+    );
+    assert_eq!(&round_trip(g, Format::G2o), g);
+}
+
+#[test]
+fn robust_graphs_built_in_code_round_trip() {
+    let mut g = parse(G2O_2D).graph;
+    g.edges[2].robust = Some(RobustTag::Switchable { switch: 11 });
+    g.edges[1].robust = Some(RobustTag::MaxMixture { weight: 1.0 });
+    g.switches.insert(
+        11,
+        Switch {
+            value: 0.7,
+            prior: Some((1.0, 4.0)),
+            line: 0,
+        },
+    );
+    // An unused switch is allowed too.
+    g.switches.insert(
+        12,
+        Switch {
+            value: -3.5e-9,
+            prior: None,
+            line: 0,
+        },
+    );
+    assert!(g.validate().is_ok(), "{:?}", g.validate());
+    let back = round_trip(&g, Format::G2o);
+    assert_eq!(back, g, "lines are not compared");
+    assert_ne!(back.switches[&11].line, 0);
+}
+
+#[test]
+fn switchable_edges_are_ordinary_edges_to_the_plain_solve() {
+    let g = parse(VERTIGO_2D).graph;
+    let mut plain = g.clone();
+    plain.switches.clear();
+    for e in &mut plain.edges {
+        e.robust = None;
+    }
+    let built = build_problem(&g, &g.vertices, ErrorConvention::G2o, "test.g2o").unwrap();
+    assert_eq!(built.problem.num_factors(), g.edges.len());
+    assert_eq!(
+        built.problem.num_variables(),
+        4,
+        "switches are not variables there"
+    );
+    let with = chi2(&g, &g.vertices, ErrorConvention::G2o).unwrap();
+    let without = chi2(&plain, &plain.vertices, ErrorConvention::G2o).unwrap();
+    assert_eq!(with, without);
+    assert!(with > 0.0);
+}
+
+#[test]
+fn bad_robust_records_name_their_line_and_field() {
+    let head = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_SE2 2 2 0 0\n";
+    let e = |tail: &str| error(&format!("{head}{tail}"));
+    // VERTEX_SWITCH
+    check(&e("VERTEX_SWITCH 5\n"), 4, Some("value"), "missing");
+    check(
+        &e("VERTEX_SWITCH 5 on\n"),
+        4,
+        Some("value"),
+        "`on` is not a number",
+    );
+    check(
+        &e("VERTEX_SWITCH 5 nan\n"),
+        4,
+        Some("value"),
+        "not a finite number",
+    );
+    check(&e("VERTEX_SWITCH -5 1\n"), 4, Some("id"), "not a vertex id");
+    check(
+        &e("VERTEX_SWITCH 2 1\n"),
+        4,
+        Some("id"),
+        "vertex 2 is defined twice (first on line 3)",
+    );
+    check(
+        &e("VERTEX_SWITCH 5 1\nVERTEX_SE2 5 0 0 0\n"),
+        5,
+        Some("id"),
+        "vertex 5 is defined twice (first on line 4)",
+    );
+    check(
+        &e("VERTEX_SWITCH 5 1\nFIX 5\n"),
+        5,
+        Some("id[0]"),
+        "FIX names switch 5; fixing switch variables is not supported",
+    );
+    // EDGE_SWITCH_PRIOR
+    let s = "VERTEX_SWITCH 5 1\n";
+    check(
+        &e(&format!("{s}EDGE_SWITCH_PRIOR 5 1\n")),
+        5,
+        Some("information"),
+        "missing",
+    );
+    check(
+        &e(&format!("{s}EDGE_SWITCH_PRIOR x 1 1\n")),
+        5,
+        Some("switch"),
+        "`x` is not a vertex id",
+    );
+    check(
+        &e(&format!("{s}EDGE_SWITCH_PRIOR 5 one 1\n")),
+        5,
+        Some("prior"),
+        "`one` is not a number",
+    );
+    check(
+        &e(&format!("{s}EDGE_SWITCH_PRIOR 5 1 inf\n")),
+        5,
+        Some("information"),
+        "not a finite number",
+    );
+    check(
+        &e(&format!("{s}EDGE_SWITCH_PRIOR 5 1 0\n")),
+        5,
+        Some("information"),
+        "`0` is out of range: the information of a switch prior must be positive",
+    );
+    check(
+        &e(&format!("{s}EDGE_SWITCH_PRIOR 5 1 -2\n")),
+        5,
+        Some("information"),
+        "must be positive",
+    );
+    let unknown = e("EDGE_SWITCH_PRIOR 6 1 1\nVERTEX_SWITCH 5 1\n");
+    check(
+        &unknown,
+        4,
+        Some("switch"),
+        "switch 6 is not defined in this file (there is no `VERTEX_SWITCH 6`)",
+    );
+    assert!(
+        matches!(unknown.kind, FileErrorKind::UnknownSwitch { id: 6 }),
+        "{unknown:?}"
+    );
+    check(
+        &e("EDGE_SWITCH_PRIOR 1 1 1\n"),
+        4,
+        Some("switch"),
+        "1 is a VERTEX_SE2, not a switch",
+    );
+    check(
+        &e(&format!(
+            "{s}EDGE_SWITCH_PRIOR 5 1 1\nEDGE_SWITCH_PRIOR 5 1 2\n"
+        )),
+        6,
+        Some("switch"),
+        "switch 5 has a second prior (the first is on line 5)",
+    );
+    // EDGE_SE2_SWITCHABLE
+    check(
+        &e("EDGE_SE2_SWITCHABLE 0 2\n"),
+        4,
+        Some("switch"),
+        "missing",
+    );
+    let truncated = e(&format!("{s}EDGE_SE2_SWITCHABLE 0 2 5 2 0 0 1 0 0 1 0\n"));
+    check(&truncated, 5, Some("information[5]"), "missing");
+    assert!(
+        matches!(
+            truncated.kind,
+            FileErrorKind::MissingField {
+                found: 11,
+                expected: 12,
+                ..
+            }
+        ),
+        "{truncated:?}"
+    );
+    check(
+        &e("EDGE_SE2_SWITCHABLE 0 2 s 2 0 0 1 0 0 1 0 1\n"),
+        4,
+        Some("switch"),
+        "`s` is not a vertex id",
+    );
+    check(
+        &e(&format!("{s}EDGE_SE2_SWITCHABLE 0 2 5 2 0 x 1 0 0 1 0 1\n")),
+        5,
+        Some("theta"),
+        "`x` is not a number",
+    );
+    check(
+        &e("EDGE_SE2_SWITCHABLE 0 2 7 2 0 0 1 0 0 1 0 1\n"),
+        4,
+        Some("switch"),
+        "switch 7 is not defined",
+    );
+    check(
+        &e("EDGE_SE2_SWITCHABLE 0 2 1 2 0 0 1 0 0 1 0 1\n"),
+        4,
+        Some("switch"),
+        "1 is a VERTEX_SE2, not a switch",
+    );
+    check(
+        &e(&format!("{s}EDGE_SE2_SWITCHABLE 0 5 5 2 0 0 1 0 0 1 0 1\n")),
+        5,
+        Some("to"),
+        "vertex 5 is a switch (the VERTEX_SWITCH on line 4), not a VERTEX_SE2",
+    );
+    check(
+        &e(&format!("{s}EDGE_SE2 5 1 2 0 0 1 0 0 1 0 1\n")),
+        5,
+        Some("from"),
+        "vertex 5 is a switch",
+    );
+    check(
+        &e(&format!("{s}EDGE_SE2_SWITCHABLE 0 2 5 2 0 0 1 2 0 1 0 1\n")),
+        5,
+        Some("information"),
+        "not positive definite",
+    );
+    check(
+        &e(&format!(
+            "{s}EDGE_SE3_SWITCHABLE 0 2 5 0 0 0 0 0 0 1 {INFO6}\n"
+        )),
+        5,
+        None,
+        "mixed 2D and 3D",
+    );
+    // A switch in a file without poses may not be an edge's end either.
+    check(
+        &error("VERTEX_SWITCH 1 1\nEDGE_SE2_SWITCHABLE 0 1 1 1 0 0 1 0 0 1 0 1\n"),
+        2,
+        Some("to"),
+        "vertex 1 is a switch",
+    );
+    // EDGE_SE2_MAXMIX
+    check(&e("EDGE_SE2_MAXMIX 0 2\n"), 4, Some("weight"), "missing");
+    for weight in ["0", "1.5", "-1e-3"] {
+        check(
+            &e(&format!("EDGE_SE2_MAXMIX 0 2 {weight} 2 0 0 1 0 0 1 0 1\n")),
+            4,
+            Some("weight"),
+            &format!("`{weight}` is out of range: the null-hypothesis weight must be in (0, 1]"),
+        );
+    }
+    check(
+        &e("EDGE_SE2_MAXMIX 0 2 nan 2 0 0 1 0 0 1 0 1\n"),
+        4,
+        Some("weight"),
+        "`nan` is not a finite number",
+    );
+    check(
+        &e("EDGE_SE2_MAXMIX 0 2 0.5 2 0 0 1 0 0 1 0\n"),
+        4,
+        Some("information[5]"),
+        "missing",
+    );
+    check(
+        &e("EDGE_SE2_MAXMIX 0 9 0.5 2 0 0 1 0 0 1 0 1\n"),
+        4,
+        Some("to"),
+        "vertex 9 is not defined",
+    );
+    // EDGE_SE3_SWITCHABLE and EDGE_SE3:QUAT_SWITCHABLE
+    let head3 =
+        "VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_SE3:QUAT 1 1 0 0 0 0 0 1\nVERTEX_SWITCH 2 1\n";
+    let e3 = |tail: &str| error(&format!("{head3}{tail}"));
+    check(
+        &e3("EDGE_SE3_SWITCHABLE 0 1 2 0 0 0 0 0 0\n"),
+        4,
+        Some("qw"),
+        "missing",
+    );
+    let short = e3("EDGE_SE3:QUAT_SWITCHABLE 0 1 2 0 0 0 0 0 0 1 1 0 0\n");
+    check(&short, 4, Some("information[3]"), "missing");
+    assert!(
+        short
+            .to_string()
+            .contains("EDGE_SE3:QUAT_SWITCHABLE has 31"),
+        "{short}"
+    );
+    check(
+        &e3(&format!(
+            "EDGE_SE3:QUAT_SWITCHABLE 0 1 2 0 0 0 0 0 0 0 {INFO6}\n"
+        )),
+        4,
+        Some("quaternion"),
+        "zero",
+    );
+    check(
+        &e3(&format!(
+            "EDGE_SE3_SWITCHABLE 0 1 3 0 0 0 0 0 0 1 {INFO6}\n"
+        )),
+        4,
+        Some("switch"),
+        "switch 3 is not defined",
+    );
+    check(
+        &e3(&format!(
+            "EDGE_SE3_SWITCHABLE 0 1 q 0 0 0 0 0 0 1 {INFO6}\n"
+        )),
+        4,
+        Some("switch"),
+        "`q` is not a vertex id",
+    );
+    check(
+        &e3("EDGE_SE2_SWITCHABLE 0 1 2 1 0 0 1 0 0 1 0 1\n"),
+        4,
+        None,
+        "mixed 2D and 3D",
+    );
+}
+
+#[test]
+fn robust_records_are_g2o_only() {
+    // TORO does not know them: unknown records, warned about.
+    let l = parse_as(
+        "VERTEX2 0 0 0 0\nVERTEX2 1 1 0 0\nVERTEX_SWITCH 2 1\n",
+        Format::Toro,
+    )
+    .unwrap();
+    assert!(l.graph.switches.is_empty());
+    assert_eq!(l.warnings.len(), 1, "{:?}", l.warnings);
+    // ... and cannot store them.
+    let g = parse(VERTIGO_2D).graph;
+    let e = write_graph_to(&g, &mut Vec::new(), "out.graph", Format::Toro).unwrap_err();
+    assert!(
+        e.to_string().contains("TORO has no switch variables"),
+        "{e}"
+    );
+    let mut maxmix = g.clone();
+    maxmix.switches.clear();
+    maxmix.edges.truncate(3);
+    maxmix.edges[2].robust = Some(RobustTag::MaxMixture { weight: 0.5 });
+    let e = write_graph_to(&maxmix, &mut Vec::new(), "out.graph", Format::Toro).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("TORO has no switchable or max-mixture edges, and edge 2 → 3 is one"),
+        "{e}"
+    );
+}
+
+#[test]
+fn validate_checks_switches_and_weights() {
+    let g = parse(VERTIGO_2D).graph;
+    let invalid = |change: &dyn Fn(&mut PoseGraph), needle: &str| {
+        let mut bad = g.clone();
+        change(&mut bad);
+        let e = bad.validate().unwrap_err();
+        assert!(e.to_string().contains(needle), "`{e}` lacks `{needle}`");
+        // The writer refuses what validate rejects, and says why.
+        let w = write_graph_to(&bad, &mut Vec::new(), "out.g2o", Format::G2o).unwrap_err();
+        assert!(matches!(w.kind, FileErrorKind::Unwritable(_)), "{w}");
+        assert!(w.to_string().contains(needle), "{w}");
+        e
+    };
+    let e = invalid(
+        &|g| {
+            g.switches.remove(&5);
+        },
+        "edge #4 (3 → 0, line 12): it is governed by switch 5, which is not in the graph",
+    );
+    assert_eq!(e.edge, Some(4));
+    for weight in [0.0, -1.0, 1.0000001, f64::NAN, f64::INFINITY] {
+        invalid(
+            &|g| g.edges[5].robust = Some(RobustTag::MaxMixture { weight }),
+            "max-mixture weight",
+        );
+    }
+    let switch = |value, prior| Switch {
+        value,
+        prior,
+        line: 0,
+    };
+    let e = invalid(
+        &|g| {
+            g.switches.insert(2, switch(1.0, None));
+        },
+        "switch 2: its id is also the id of a VERTEX_SE2",
+    );
+    assert_eq!(e.vertex, Some(2));
+    invalid(
+        &|g| {
+            g.switches.insert(5, switch(f64::NAN, None));
+        },
+        "switch 5: its value is not finite",
+    );
+    invalid(
+        &|g| {
+            g.switches
+                .insert(5, switch(1.0, Some((f64::INFINITY, 1.0))));
+        },
+        "switch 5: the mean of its prior is not finite",
+    );
+    for information in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        invalid(
+            &|g| {
+                g.switches.insert(5, switch(1.0, Some((1.0, information))));
+            },
+            "the information of its prior",
+        );
+    }
+    // Without vertices a switch id may not be an edge's end.
+    let mut edges_only = g.clone();
+    edges_only.vertices.clear();
+    assert!(edges_only.validate().is_ok(), "{:?}", edges_only.validate());
+    edges_only.switches.insert(3, switch(1.0, None));
+    let e = edges_only.validate().unwrap_err();
+    assert!(
+        e.to_string().contains("its id is also an edge's end"),
+        "{e}"
+    );
+    // A tag no g2o record holds passes validate but cannot be written.
+    let mut landmark = parse(G2O_2D).graph;
+    landmark.edges[3].robust = Some(RobustTag::MaxMixture { weight: 0.5 });
+    assert!(landmark.validate().is_ok());
+    let e = write_graph_to(&landmark, &mut Vec::new(), "out.g2o", Format::G2o).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("edge 2 → 10 is a max-mixture EDGE_SE2_XY, which no g2o record holds"),
+        "{e}"
+    );
+}
+
+/// A random graph of [`graph_strategy`] with some pose-to-pose edges made switchable (some
+/// sharing a switch) and, in 2D, some max-mixture, plus a switch that governs nothing.
+fn robust_graph_strategy(three_d: bool) -> impl Strategy<Value = PoseGraph> {
+    (
+        graph_strategy(three_d, true),
+        prop::collection::vec((-2.0f64..2.0, any::<bool>(), 1e-9f64..=1.0, 0u8..4), 20),
+    )
+        .prop_map(move |(mut g, params)| {
+            let used: std::collections::BTreeSet<u64> = g
+                .vertices
+                .keys()
+                .copied()
+                .chain(g.edges.iter().flat_map(|e| [e.from, e.to]))
+                .collect();
+            let mut next = 0u64;
+            let mut fresh = || {
+                while used.contains(&next) {
+                    next += 1;
+                }
+                next += 1;
+                next - 1
+            };
+            let mut last = None;
+            for (e, &(value, prior, weight, kind)) in g.edges.iter_mut().zip(&params) {
+                if !e.measurement.is_between_poses() {
+                    continue;
+                }
+                let switch = match (kind, last) {
+                    (0, _) => continue,
+                    (1, _) if !three_d => {
+                        e.robust = Some(RobustTag::MaxMixture { weight });
+                        continue;
+                    }
+                    (3, Some(id)) => id,
+                    _ => {
+                        let id = fresh();
+                        g.switches.insert(
+                            id,
+                            Switch {
+                                value,
+                                prior: prior.then_some((value * 0.5, 1.0 + value.abs())),
+                                line: 0,
+                            },
+                        );
+                        id
+                    }
+                };
+                e.robust = Some(RobustTag::Switchable { switch });
+                last = Some(switch);
+            }
+            let unused = fresh();
+            g.switches.insert(
+                unused,
+                Switch {
+                    value: 1.0,
+                    prior: None,
+                    line: 0,
+                },
+            );
+            g
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn random_robust_2d_graphs_round_trip_through_g2o(g in robust_graph_strategy(false)) {
+        prop_assert!(g.validate().is_ok(), "{:?}", g.validate());
+        prop_assert_eq!(round_trip(&g, Format::G2o), g);
+    }
+
+    #[test]
+    fn random_robust_3d_graphs_round_trip_through_g2o(g in robust_graph_strategy(true)) {
+        prop_assert!(g.validate().is_ok(), "{:?}", g.validate());
+        prop_assert_eq!(round_trip(&g, Format::G2o), g);
     }
 }
 

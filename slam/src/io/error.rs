@@ -155,6 +155,35 @@ pub enum FileErrorKind {
         /// The id.
         id: u64,
     },
+    /// A number outside the range its field allows (a max-mixture weight outside (0, 1], a
+    /// switch prior's information that is not positive).
+    #[error("`{text}` is out of range: {range}")]
+    OutOfRange {
+        /// The field as written.
+        text: String,
+        /// What the field allows, e.g. "the weight must be in (0, 1]".
+        range: &'static str,
+    },
+    /// A line of an outlier list ([`read_outliers`](crate::corrupt::read_outliers)) that is
+    /// not an edge index.
+    #[error("`{text}` is not an edge index (an integer from 0)")]
+    BadIndex {
+        /// The field as written.
+        text: String,
+    },
+    /// A value that breaks the format's rules in a way no other kind names (a calibration
+    /// data set's header, say).
+    #[error("{message}")]
+    Invalid {
+        /// What is wrong.
+        message: String,
+    },
+    /// A switchable edge or a switch prior names a switch that the file does not define.
+    #[error("switch {id} is not defined in this file (there is no `VERTEX_SWITCH {id}`)")]
+    UnknownSwitch {
+        /// The switch id.
+        id: u64,
+    },
     /// A FIX names an id that is in no vertex (or, without vertices, in no edge).
     #[error("FIX names vertex {id}, which is not in the graph")]
     FixUnknown {

@@ -31,11 +31,17 @@
 //! | g2o | `VERTEX_TRACKXYZ` | id x y z |
 //! | g2o | `EDGE_SE3_TRACKXYZ` | from to offset x y z info(3): the landmark in the frame of the sensor `offset` of pose `from` |
 //! | g2o | `PARAMS_SE3OFFSET` | id x y z qx qy qz qw: the sensor pose in the robot frame |
+//! | g2o | `VERTEX_SWITCH` | id value: a switch variable (Vertigo) |
+//! | g2o | `EDGE_SWITCH_PRIOR` | switch prior information: the switch's prior, mean and information |
+//! | g2o | `EDGE_SE2_SWITCHABLE` | from to switch x y θ info(3): an `EDGE_SE2` governed by a switch |
+//! | g2o | `EDGE_SE3_SWITCHABLE` (or `EDGE_SE3:QUAT_SWITCHABLE`) | from to switch x y z qx qy qz qw info(6): an `EDGE_SE3:QUAT` governed by a switch |
+//! | g2o | `EDGE_SE2_MAXMIX` | from to weight x y θ info(3): a max-mixture `EDGE_SE2`, null-hypothesis weight in (0, 1] |
 //! | both | `FIX` | id [id ...] |
 //! | TORO | `VERTEX2` (or `VERTEX`) | id x y θ |
 //! | TORO | `EDGE2` (or `EDGE`) | from to x y θ Ixx Ixy Iyy Iθθ Ixθ Iyθ |
 //! | TORO | `VERTEX3` | id x y z roll pitch yaw |
 //! | TORO | `EDGE3` | from to x y z roll pitch yaw info(6) in (x, y, z, roll, pitch, yaw) |
+//! | libRSF | `odom2`, `range2`, `loop`, `point2`, `angle` | typed records, read by [`librsf::read_librsf`]; layouts in [`librsf`] |
 //!
 //! The layouts of `EDGE_SE2_XY` and `EDGE_SE3_TRACKXYZ` are those of g2o's
 //! `EdgeSE2PointXY::read` and `EdgeSE3PointXYZ::read` (the latter reads its parameter id
@@ -44,6 +50,15 @@
 //! information to match ([`Measurement::Point3`](crate::graph::Measurement::Point3) is in the
 //! pose frame), with a warning; the writer writes one identity `PARAMS_SE3OFFSET 0` and offset
 //! 0 on every such edge.
+//!
+//! The robust records are those of Vertigo (Sünderhauf's g2o and GTSAM plugins and its
+//! `generateDataset.py`); they become [`Switch`](crate::graph::Switch)es and
+//! [`RobustTag`](crate::graph::RobustTag)s. Switch ids share the vertices' id space but are
+//! not vertices. Records may come in any order, a prior before its switch included; every
+//! switchable edge must name a `VERTEX_SWITCH` (edges may share one), a switch has at most
+//! one prior, and a switch cannot be fixed. The writer puts the switches after the vertices,
+//! then the priors, and writes `EDGE_SE3_SWITCHABLE` (Vertigo's name). TORO has none of them:
+//! a graph with switches or robust edges cannot be written as TORO.
 //!
 //! TORO's `EDGE2` lists its information in its own order; it is converted to g2o's (x, y, θ)
 //! matrix. TORO's Euler angles mean R = Rz(yaw) · Ry(pitch) · Rx(roll) (roll applied first;
@@ -80,6 +95,7 @@
 //! only to about 1e-15.
 
 mod error;
+pub mod librsf;
 mod read;
 mod trajectory;
 mod write;
@@ -89,7 +105,8 @@ use std::path::Path;
 
 pub use error::{FileError, FileErrorKind, Warning};
 pub use read::QUATERNION_WARN_TOLERANCE;
-pub use trajectory::{read_poses_xyt, se2_to_se3, write_kitti, write_tum};
+pub(crate) use read::{as_text, lines};
+pub use trajectory::{read_poses_xyt, read_trajectory, se2_to_se3, trajectory, write_kitti, write_tum};
 
 use crate::graph::PoseGraph;
 

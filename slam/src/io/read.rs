@@ -9,8 +9,8 @@ use sextant_manifolds::{LieGroup, Se2, Se3, So3};
 use super::error::{FileError, FileErrorKind, Warning};
 use super::{Format, Loaded, ReadOptions};
 use crate::graph::{
-    Edge, Measurement, PoseGraph, Vertex, describe_spectrum, is_positive_definite,
-    repair_information,
+    Edge, Measurement, PoseGraph, RobustTag, Switch, Vertex, describe_spectrum,
+    is_positive_definite, repair_information,
 };
 
 /// Quaternions whose squared norm is within this of 1 are taken exactly as written. A
@@ -89,6 +89,13 @@ const EDGE_XY: &[&str] = &["from", "to", "x", "y"];
 const EDGE_XYZ: &[&str] = &["from", "to", "offset", "x", "y", "z"];
 const POSE3E: &[&str] = &["id", "x", "y", "z", "roll", "pitch", "yaw"];
 const EDGE3E: &[&str] = &["from", "to", "x", "y", "z", "roll", "pitch", "yaw"];
+const SWITCH: &[&str] = &["id", "value"];
+const SWITCH_PRIOR: &[&str] = &["switch", "prior", "information"];
+const EDGE2_SWITCHABLE: &[&str] = &["from", "to", "switch", "x", "y", "theta"];
+const EDGE3Q_SWITCHABLE: &[&str] = &[
+    "from", "to", "switch", "x", "y", "z", "qx", "qy", "qz", "qw",
+];
+const EDGE2_MAXMIX: &[&str] = &["from", "to", "weight", "x", "y", "theta"];
 
 /// One line's fields, with the messages' vocabulary.
 struct Record<'a> {
@@ -152,6 +159,11 @@ impl Record<'_> {
             },
         };
         Err(self.field_error(k, kind))
+    }
+
+    fn out_of_range(&self, k: usize, range: &'static str) -> FileError {
+        let text = self.fields.get(k).copied().unwrap_or_default().to_owned();
+        self.field_error(k, FileErrorKind::OutOfRange { text, range })
     }
 
     fn nums<const N: usize>(&self, start: usize) -> Result<[f64; N], FileError> {
@@ -238,6 +250,9 @@ struct Reader<'a> {
     dimension: Option<(bool, usize, String)>,
     /// Unknown tags: tag → (first line, count).
     unknown: BTreeMap<String, (usize, usize)>,
+    /// `EDGE_SWITCH_PRIOR` records, attached to their switches at the end because g2o allows
+    /// records in any order: (switch id, mean, information, line).
+    switch_priors: Vec<(u64, f64, f64, usize)>,
     warnings: Warnings,
     repaired: usize,
 }
@@ -275,6 +290,7 @@ pub(crate) fn parse(
         offsets: HashMap::new(),
         dimension: None,
         unknown: BTreeMap::new(),
+        switch_priors: Vec::new(),
         warnings: Warnings::default(),
         repaired: 0,
     };
@@ -335,6 +351,32 @@ impl<'a> Reader<'a> {
             (Format::G2o, "EDGE_SE3_TRACKXYZ") => &Layout {
                 tag: "EDGE_SE3_TRACKXYZ",
                 head: EDGE_XYZ,
+                info: 6,
+            },
+            (Format::G2o, "VERTEX_SWITCH") => &Layout {
+                tag: "VERTEX_SWITCH",
+                head: SWITCH,
+                info: 0,
+            },
+            (Format::G2o, "EDGE_SWITCH_PRIOR") => &Layout {
+                tag: "EDGE_SWITCH_PRIOR",
+                head: SWITCH_PRIOR,
+                info: 0,
+            },
+            (Format::G2o, "EDGE_SE2_SWITCHABLE") => &Layout {
+                tag: "EDGE_SE2_SWITCHABLE",
+                head: EDGE2_SWITCHABLE,
+                info: 6,
+            },
+            // Vertigo's name and g2o's for the same record.
+            (Format::G2o, "EDGE_SE3_SWITCHABLE" | "EDGE_SE3:QUAT_SWITCHABLE") => &Layout {
+                tag: "EDGE_SE3_SWITCHABLE",
+                head: EDGE3Q_SWITCHABLE,
+                info: 21,
+            },
+            (Format::G2o, "EDGE_SE2_MAXMIX") => &Layout {
+                tag: "EDGE_SE2_MAXMIX",
+                head: EDGE2_MAXMIX,
                 info: 6,
             },
             (Format::G2o, "PARAMS_SE3OFFSET") => &Layout {
@@ -421,6 +463,7 @@ impl<'a> Reader<'a> {
                     to,
                     Measurement::Se2(Se2::new(x, y, theta)),
                     info,
+                    None,
                 )?;
             }
             "EDGE2" => {
@@ -435,13 +478,14 @@ impl<'a> Reader<'a> {
                     to,
                     Measurement::Se2(Se2::new(x, y, theta)),
                     info,
+                    None,
                 )?;
             }
             "EDGE_SE3:QUAT" => {
                 let (from, to) = (rec.id(0)?, rec.id(1)?);
                 let pose = self.pose_quaternion(&rec, 2)?;
                 let info = upper_triangle(6, &rec.info_numbers()?);
-                self.edge(&rec, from, to, Measurement::Se3(pose), info)?;
+                self.edge(&rec, from, to, Measurement::Se3(pose), info, None)?;
             }
             "EDGE3" => {
                 let (from, to) = (rec.id(0)?, rec.id(1)?);
@@ -458,7 +502,7 @@ impl<'a> Reader<'a> {
                         ),
                     ));
                 }
-                self.edge(&rec, from, to, Measurement::Se3(pose), info)?;
+                self.edge(&rec, from, to, Measurement::Se3(pose), info, None)?;
             }
             "EDGE_SE2_XY" => {
                 let (from, to) = (rec.id(0)?, rec.id(1)?);
@@ -470,6 +514,7 @@ impl<'a> Reader<'a> {
                     to,
                     Measurement::Point2(Vector2::new(x, y)),
                     info,
+                    None,
                 )?;
             }
             "EDGE_SE3_TRACKXYZ" => {
@@ -479,7 +524,67 @@ impl<'a> Reader<'a> {
                 let mut point = Vector3::new(x, y, z);
                 let mut info = upper_triangle(3, &rec.info_numbers()?);
                 self.apply_offset(&rec, offset, &mut point, &mut info)?;
-                self.edge(&rec, from, to, Measurement::Point3(point), info)?;
+                self.edge(&rec, from, to, Measurement::Point3(point), info, None)?;
+            }
+            "VERTEX_SWITCH" => {
+                let id = rec.id(0)?;
+                let [value] = rec.nums(1)?;
+                self.switch(&rec, id, value)?;
+            }
+            "EDGE_SWITCH_PRIOR" => {
+                let id = rec.id(0)?;
+                let [mean, information] = rec.nums(1)?;
+                if information <= 0.0 {
+                    return Err(
+                        rec.out_of_range(2, "the information of a switch prior must be positive")
+                    );
+                }
+                self.switch_priors.push((id, mean, information, rec.line));
+            }
+            "EDGE_SE2_SWITCHABLE" => {
+                let (from, to) = (rec.id(0)?, rec.id(1)?);
+                let switch = rec.id(2)?;
+                let [x, y, theta] = rec.nums(3)?;
+                let info = upper_triangle(3, &rec.info_numbers()?);
+                self.edge(
+                    &rec,
+                    from,
+                    to,
+                    Measurement::Se2(Se2::new(x, y, theta)),
+                    info,
+                    Some(RobustTag::Switchable { switch }),
+                )?;
+            }
+            "EDGE_SE3_SWITCHABLE" => {
+                let (from, to) = (rec.id(0)?, rec.id(1)?);
+                let switch = rec.id(2)?;
+                let pose = self.pose_quaternion(&rec, 3)?;
+                let info = upper_triangle(6, &rec.info_numbers()?);
+                self.edge(
+                    &rec,
+                    from,
+                    to,
+                    Measurement::Se3(pose),
+                    info,
+                    Some(RobustTag::Switchable { switch }),
+                )?;
+            }
+            "EDGE_SE2_MAXMIX" => {
+                let (from, to) = (rec.id(0)?, rec.id(1)?);
+                let weight = rec.num(2)?;
+                if !(weight > 0.0 && weight <= 1.0) {
+                    return Err(rec.out_of_range(2, "the null-hypothesis weight must be in (0, 1]"));
+                }
+                let [x, y, theta] = rec.nums(3)?;
+                let info = upper_triangle(3, &rec.info_numbers()?);
+                self.edge(
+                    &rec,
+                    from,
+                    to,
+                    Measurement::Se2(Se2::new(x, y, theta)),
+                    info,
+                    Some(RobustTag::MaxMixture { weight }),
+                )?;
             }
             _ => {}
         }
@@ -531,6 +636,23 @@ impl<'a> Reader<'a> {
         Ok(())
     }
 
+    /// A switch variable; its id shares the vertices' id space, so it must not repeat one.
+    fn switch(&mut self, rec: &Record<'_>, id: u64, value: f64) -> Result<(), FileError> {
+        if let Some(&first_line) = self.vertex_lines.get(&id) {
+            return Err(rec.field_error(0, FileErrorKind::DuplicateVertex { id, first_line }));
+        }
+        self.vertex_lines.insert(id, rec.line);
+        self.graph.switches.insert(
+            id,
+            Switch {
+                value,
+                prior: None,
+                line: rec.line,
+            },
+        );
+        Ok(())
+    }
+
     fn edge(
         &mut self,
         rec: &Record<'_>,
@@ -538,6 +660,7 @@ impl<'a> Reader<'a> {
         to: u64,
         measurement: Measurement,
         mut information: DMatrix<f64>,
+        robust: Option<RobustTag>,
     ) -> Result<(), FileError> {
         self.check_dimension(rec, measurement.is_3d())?;
         if !is_positive_definite(&information) {
@@ -582,6 +705,7 @@ impl<'a> Reader<'a> {
             to,
             measurement,
             information,
+            robust,
             line: rec.line,
         });
         Ok(())
@@ -720,14 +844,19 @@ impl<'a> Reader<'a> {
         let Reader {
             name,
             format,
-            graph,
+            mut graph,
             fix_lines,
             unknown,
+            switch_priors,
             mut warnings,
             repaired,
             ..
         } = self;
-        if graph.vertices.is_empty() && graph.edges.is_empty() {
+        if graph.vertices.is_empty()
+            && graph.edges.is_empty()
+            && graph.switches.is_empty()
+            && switch_priors.is_empty()
+        {
             if let Some((tag, &(line, _))) = unknown.iter().min_by_key(|(_, (line, _))| *line) {
                 return Err(FileError::new(
                     name,
@@ -745,6 +874,8 @@ impl<'a> Reader<'a> {
                 return Err(FileError::new(name, 0, None, FileErrorKind::Empty));
             }
         }
+        attach_switch_priors(&mut graph, &switch_priors, name)?;
+        check_switch_references(&graph, name)?;
         if graph.has_vertices() {
             for e in &graph.edges {
                 for (end, id) in [("from", e.from), ("to", e.to)] {
@@ -770,6 +901,16 @@ impl<'a> Reader<'a> {
             check_edge_roles(&graph, name)?;
         }
         for &(id, line, k) in &fix_lines {
+            if graph.switches.contains_key(&id) {
+                return Err(FileError::new(
+                    name,
+                    line,
+                    Some(format!("id[{k}]")),
+                    FileErrorKind::Inconsistent(format!(
+                        "FIX names switch {id}; fixing switch variables is not supported"
+                    )),
+                ));
+            }
             if !graph.names(id) {
                 return Err(FileError::new(
                     name,
@@ -808,6 +949,77 @@ impl<'a> Reader<'a> {
             repaired_information: repaired,
         })
     }
+}
+
+/// Gives each switch its `EDGE_SWITCH_PRIOR`, in file order: a prior of an undefined switch,
+/// of a pose, or a second prior of the same switch is an error at the prior's line.
+fn attach_switch_priors(
+    graph: &mut PoseGraph,
+    priors: &[(u64, f64, f64, usize)],
+    name: &str,
+) -> Result<(), FileError> {
+    let mut first: HashMap<u64, usize> = HashMap::new();
+    for &(id, mean, information, line) in priors {
+        let error = |kind| FileError::new(name, line, Some("switch".into()), kind);
+        if let Some(v) = graph.vertices.get(&id) {
+            return Err(error(FileErrorKind::Inconsistent(format!(
+                "{id} is a {}, not a switch (VERTEX_SWITCH)",
+                v.g2o_tag()
+            ))));
+        }
+        let Some(switch) = graph.switches.get_mut(&id) else {
+            return Err(error(FileErrorKind::UnknownSwitch { id }));
+        };
+        if let Some(&before) = first.get(&id) {
+            return Err(error(FileErrorKind::Inconsistent(format!(
+                "switch {id} has a second prior (the first is on line {before})"
+            ))));
+        }
+        first.insert(id, line);
+        switch.prior = Some((mean, information));
+    }
+    Ok(())
+}
+
+/// Switch ids are not poses and poses are not switches: a switchable edge's switch must be a
+/// `VERTEX_SWITCH`, and no edge may end at one.
+fn check_switch_references(graph: &PoseGraph, name: &str) -> Result<(), FileError> {
+    for e in &graph.edges {
+        if !graph.switches.is_empty() {
+            for (end, id) in [("from", e.from), ("to", e.to)] {
+                if let Some(s) = graph.switches.get(&id) {
+                    return Err(FileError::new(
+                        name,
+                        e.line,
+                        Some(end.into()),
+                        FileErrorKind::Inconsistent(format!(
+                            "vertex {id} is a switch (the VERTEX_SWITCH on line {}), not a {}",
+                            s.line,
+                            if end == "from" {
+                                e.measurement.from_tag()
+                            } else {
+                                e.measurement.to_tag()
+                            }
+                        )),
+                    ));
+                }
+            }
+        }
+        if let Some(RobustTag::Switchable { switch }) = e.robust {
+            if graph.switches.contains_key(&switch) {
+                continue;
+            }
+            let kind = match graph.vertices.get(&switch) {
+                Some(v) => FileErrorKind::Inconsistent(format!(
+                    "{switch} is a {}, not a switch (VERTEX_SWITCH)",
+                    v.g2o_tag()
+                )),
+                None => FileErrorKind::UnknownSwitch { id: switch },
+            };
+            return Err(FileError::new(name, e.line, Some("switch".into()), kind));
+        }
+    }
+    Ok(())
 }
 
 /// In a file without vertices the edges alone say what each id is; they must agree.

@@ -139,3 +139,40 @@ pub fn read_poses_xyt(path: &Path) -> Result<Vec<Se2>, FileError> {
     }
     Ok(poses)
 }
+
+/// The poses of a graph's vertices, by id, as poses in space (points are left out).
+pub fn trajectory(
+    vertices: &std::collections::BTreeMap<u64, crate::graph::Vertex>,
+) -> Vec<(u64, Se3)> {
+    use crate::graph::Vertex;
+    vertices
+        .iter()
+        .filter_map(|(&id, v)| match v {
+            Vertex::Se2(x) => Some((id, se2_to_se3(x))),
+            Vertex::Se3(x) => Some((id, *x)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Reads a trajectory from a g2o or TORO graph's vertices, or from "x y θ" lines (line k is
+/// pose k), telling them apart by whether the first record starts with a letter.
+pub fn read_trajectory(path: &Path) -> Result<Vec<(u64, Se3)>, FileError> {
+    let head = std::fs::read(path).map_err(|e| FileError::io(path, "read", e))?;
+    let first = String::from_utf8_lossy(&head[..head.len().min(4096)])
+        .lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with('#'))
+        .unwrap_or_default()
+        .to_string();
+    if first.starts_with(|c: char| c.is_ascii_alphabetic()) {
+        let loaded = super::read_graph(path, &super::ReadOptions::default())?;
+        Ok(trajectory(&loaded.graph.vertices))
+    } else {
+        Ok(read_poses_xyt(path)?
+            .iter()
+            .enumerate()
+            .map(|(i, x)| (i as u64, se2_to_se3(x)))
+            .collect())
+    }
+}

@@ -12,7 +12,7 @@ use sextant_manifolds::{Se2, So2};
 use super::Format;
 use super::error::{FileError, FileErrorKind};
 use super::read::g2o_to_toro3_information;
-use crate::graph::{Edge, Measurement, PoseGraph, Vertex};
+use crate::graph::{Edge, Measurement, PoseGraph, RobustTag, Vertex};
 
 /// An f64 printed so that it parses back to the same bits: Rust's shortest round-trip digits,
 /// in exponent form only where the plain form would be long (|x| < 1e-5 or ≥ 1e16).
@@ -116,12 +116,47 @@ pub(crate) fn write_to(
         )
     };
     match format {
-        Format::G2o => write_g2o(graph, out).map_err(io),
+        Format::G2o => {
+            // Checked before anything is written, so that no writer is left with half a file.
+            let tags = graph
+                .edges
+                .iter()
+                .map(g2o_edge_tag)
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|m| FileError::new(name, 0, None, FileErrorKind::Unwritable(m)))?;
+            write_g2o(graph, &tags, out).map_err(io)
+        }
         Format::Toro => write_toro(graph, out, name),
     }
 }
 
-fn write_g2o(graph: &PoseGraph, w: &mut dyn Write) -> std::io::Result<()> {
+/// The g2o tag of an edge, with Vertigo's tags for robust edges; an error for robust edges
+/// that no record can hold.
+fn g2o_edge_tag(e: &Edge) -> Result<&'static str, String> {
+    match (e.robust, &e.measurement) {
+        (None, m) => Ok(m.g2o_tag()),
+        (Some(RobustTag::Switchable { .. }), Measurement::Se2(_)) => Ok("EDGE_SE2_SWITCHABLE"),
+        (Some(RobustTag::Switchable { .. }), Measurement::Se3(_)) => Ok("EDGE_SE3_SWITCHABLE"),
+        (Some(RobustTag::MaxMixture { .. }), Measurement::Se2(_)) => Ok("EDGE_SE2_MAXMIX"),
+        (Some(tag), m) => Err(format!(
+            "edge {} → {} is a {} {}, which no g2o record holds (Vertigo's records are for \
+             switchable SE(2) and SE(3) edges and max-mixture SE(2) edges)",
+            e.from,
+            e.to,
+            match tag {
+                RobustTag::Switchable { .. } => "switchable",
+                RobustTag::MaxMixture { .. } => "max-mixture",
+            },
+            m.g2o_tag()
+        )),
+    }
+}
+
+/// Writes the graph in g2o's format, robust records in Vertigo's layout: the vertices, then the
+/// switches (`VERTEX_SWITCH id value`) and their priors (`EDGE_SWITCH_PRIOR id mean
+/// information`), `FIX`, and the edges in order, a switchable edge's switch id after its `to`
+/// and a max-mixture edge's weight in the same place. `tags` are the edges' tags.
+fn write_g2o(graph: &PoseGraph, tags: &[&str], w: &mut dyn Write) -> std::io::Result<()> {
     if graph
         .edges
         .iter()
@@ -141,11 +176,29 @@ fn write_g2o(graph: &PoseGraph, w: &mut dyn Write) -> std::io::Result<()> {
         }
         writeln!(w)?;
     }
+    for (&id, s) in &graph.switches {
+        writeln!(w, "VERTEX_SWITCH {id} {}", Num(s.value))?;
+    }
+    for (&id, s) in &graph.switches {
+        if let Some((mean, information)) = s.prior {
+            writeln!(
+                w,
+                "EDGE_SWITCH_PRIOR {id} {} {}",
+                Num(mean),
+                Num(information)
+            )?;
+        }
+    }
     for id in &graph.fixed {
         writeln!(w, "FIX {id}")?;
     }
-    for e in &graph.edges {
-        write!(w, "{} {} {}", e.measurement.g2o_tag(), e.from, e.to)?;
+    for (e, tag) in graph.edges.iter().zip(tags) {
+        write!(w, "{tag} {} {}", e.from, e.to)?;
+        match e.robust {
+            Some(RobustTag::Switchable { switch }) => write!(w, " {switch}")?,
+            Some(RobustTag::MaxMixture { weight }) => nums(w, &[weight])?,
+            None => {}
+        }
         match &e.measurement {
             Measurement::Se2(p) => nums(w, &xyt(p))?,
             Measurement::Se3(p) => nums(w, &p.to_translation_quaternion())?,
@@ -183,6 +236,28 @@ fn write_toro(graph: &PoseGraph, w: &mut dyn Write, name: &str) -> Result<(), Fi
             )),
         )
     };
+    if let Some(&id) = graph.switches.keys().next() {
+        return Err(FileError::new(
+            name,
+            0,
+            None,
+            FileErrorKind::Unwritable(format!(
+                "TORO has no switch variables, and {id} is one; write it as g2o"
+            )),
+        ));
+    }
+    if let Some(e) = graph.edges.iter().find(|e| e.robust.is_some()) {
+        return Err(FileError::new(
+            name,
+            0,
+            None,
+            FileErrorKind::Unwritable(format!(
+                "TORO has no switchable or max-mixture edges, and edge {} → {} is one; write it \
+                 as g2o",
+                e.from, e.to
+            )),
+        ));
+    }
     for (&id, v) in &graph.vertices {
         match v {
             Vertex::Se2(p) => {

@@ -1,0 +1,441 @@
+//! Reproduces the robustness experiments of Sünderhauf & Protzel (IROS 2012), Agarwal et al.
+//! (ICRA 2013), Pfeifer et al. (MFI 2017), Olson & Agarwal (RSS 2012) and Yang et al. (RA-L
+//! 2020) on the standard datasets: outlier loop closures added by `sextant corrupt`'s
+//! generator, each robust method solved from the file's initial guess, and scored by ATE
+//! against the ground truth (or against the outlier-free optimum where there is none),
+//! precision and recall of the rejected edges, iterations and time.
+//!
+//! ```text
+//! cargo run --release -p sextant-examples --bin robust_benchmark -- \
+//!     --datasets m3500 --outliers 0,10,100,1000 --seeds 10 --out examples/results/robust
+//! ```
+//! Writes `runs.csv` (one row per run), `summary.md` and one ATE plot per dataset and mode.
+
+#![allow(clippy::print_stdout)]
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use clap::Parser;
+use rayon::prelude::*;
+use sextant_core::{LevenbergMarquardt, Options};
+use sextant_manifolds::Se3;
+use sextant_slam::corrupt::{CorruptOptions, OutlierInformation, OutlierMode, corrupt};
+use sextant_slam::graph::PoseGraph;
+use sextant_slam::io::{self, ReadOptions};
+use sextant_slam::metrics::{self, Alignment};
+use sextant_slam::plot::{LineChart, PlotData, Series, plot_lines, plot_trajectories};
+use sextant_slam::posegraph::{ErrorConvention, solution};
+use sextant_slam::robust::{self, RobustMethod, Selection};
+use sextant_slam::{SlamError, init};
+
+#[derive(Parser, Debug)]
+struct Args {
+    /// Datasets: m3500, city10000, intel, sphere2500, parking-garage.
+    #[arg(long, value_delimiter = ',', default_value = "m3500")]
+    datasets: Vec<String>,
+    /// Methods (as `sextant optimize --robust` names them; `l2` is `none`).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "l2,huber:1,sc,dcs:1,dce,cdce,maxmix:0.01,gnc-tls:1,gnc-gm:1"
+    )]
+    methods: Vec<String>,
+    /// Outlier modes: random, local, group, local-group.
+    #[arg(long, value_delimiter = ',', default_value = "random,local,group,local-group")]
+    modes: Vec<String>,
+    /// Numbers of outlier edges.
+    #[arg(long, value_delimiter = ',', default_value = "0,10,50,100,200,500,1000")]
+    outliers: Vec<usize>,
+    /// Seeds 0..N per setting.
+    #[arg(long, default_value_t = 10)]
+    seeds: u64,
+    /// Group size of the grouped modes.
+    #[arg(long, default_value_t = 10)]
+    group_size: usize,
+    /// Where the datasets are.
+    #[arg(long, default_value = "../shared/datasets")]
+    data_dir: PathBuf,
+    /// Output directory.
+    #[arg(long, default_value = "examples/results/robust")]
+    out: PathBuf,
+    /// Runs in parallel (each solve is single-threaded).
+    #[arg(long, default_value_t = 2)]
+    jobs: usize,
+    /// ATE margin over the outlier-free optimum's that counts as success [m].
+    #[arg(long, default_value_t = 0.1)]
+    margin: f64,
+}
+
+struct Dataset {
+    name: String,
+    graph: PoseGraph,
+    path: String,
+    truth: Option<Vec<(u64, Se3)>>,
+    /// The outlier-free L2 optimum.
+    clean: Vec<(u64, Se3)>,
+    clean_ate: f64,
+    clean_seconds: f64,
+}
+
+fn files(name: &str) -> Option<(&'static str, Option<&'static str>)> {
+    Some(match name {
+        "m3500" => ("M3500.g2o", Some("M3500_groundtruth_poses.txt")),
+        "city10000" => ("city10000.g2o", Some("city10000_groundtruth_poses.txt")),
+        "intel" => ("intel.g2o", None),
+        "sphere2500" => ("sphere2500.g2o", Some("sphere2500_groundtruth_poses.g2o")),
+        "parking-garage" => ("parking-garage.g2o", None),
+        _ => return None,
+    })
+}
+
+fn mode(name: &str) -> Result<OutlierMode, SlamError> {
+    Ok(match name {
+        "random" => OutlierMode::Random,
+        "local" => OutlierMode::Local,
+        "group" => OutlierMode::Group,
+        "local-group" => OutlierMode::LocalGroup,
+        other => {
+            return Err(SlamError::Graph {
+                message: format!("unknown mode `{other}`"),
+            });
+        }
+    })
+}
+
+fn method(name: &str) -> Result<RobustMethod, SlamError> {
+    let name = if name == "l2" { "none" } else { name };
+    name.parse().map_err(|message| SlamError::Graph { message })
+}
+
+fn optimizer() -> LevenbergMarquardt {
+    LevenbergMarquardt::new(Options {
+        num_threads: 1,
+        max_iterations: 300,
+        ..Default::default()
+    })
+}
+
+struct Outcome {
+    poses: Vec<(u64, Se3)>,
+    iterations: usize,
+    seconds: f64,
+    rejected: Vec<usize>,
+}
+
+fn solve(graph: &PoseGraph, path: &str, m: RobustMethod) -> Result<Outcome, SlamError> {
+    let initial = init::from_file(graph)?;
+    let start = Instant::now();
+    let mut rp = robust::build(
+        graph,
+        &initial,
+        ErrorConvention::G2o,
+        path,
+        m,
+        Selection::LoopClosures,
+    )?;
+    let mut lm = optimizer();
+    let summaries = rp.optimize(|p| lm.optimize(p))?;
+    let seconds = start.elapsed().as_secs_f64();
+    let vertices = solution(&rp.built.problem, &initial)?;
+    Ok(Outcome {
+        poses: io::trajectory(&vertices),
+        iterations: summaries.iter().map(|s| s.iterations.len()).sum(),
+        seconds,
+        rejected: rp.rejected(graph)?,
+    })
+}
+
+fn ate(estimate: &[(u64, Se3)], reference: &[(u64, Se3)], three_d: bool) -> Result<f64, SlamError> {
+    let (e, t) = metrics::matched(estimate, reference);
+    let align = if three_d { Alignment::Se3 } else { Alignment::Se2 };
+    Ok(metrics::evaluate(&e, &t, align)?.ate.rmse)
+}
+
+fn load(args: &Args, name: &str) -> Result<Dataset, SlamError> {
+    let (file, gt) = files(name).ok_or_else(|| SlamError::Graph {
+        message: format!("unknown dataset `{name}`"),
+    })?;
+    let path = args.data_dir.join(file);
+    let graph = io::read_graph(&path, &ReadOptions::default())?.graph;
+    let truth = match gt {
+        Some(g) => Some(io::read_trajectory(&args.data_dir.join(g))?),
+        None => None,
+    };
+    let path = path.display().to_string();
+    let clean = solve(&graph, &path, RobustMethod::None)?;
+    let three_d = graph.is_3d();
+    let clean_ate = match &truth {
+        Some(t) => ate(&clean.poses, t, three_d)?,
+        None => 0.0,
+    };
+    println!(
+        "{name}: {} poses, {} edges; outlier-free L2 optimum: ATE {clean_ate:.4} m, {} iterations, {:.3} s",
+        graph.vertices.len(),
+        graph.edges.len(),
+        clean.iterations,
+        clean.seconds
+    );
+    Ok(Dataset {
+        name: name.to_string(),
+        graph,
+        path,
+        truth,
+        clean: clean.poses,
+        clean_ate,
+        clean_seconds: clean.seconds,
+    })
+}
+
+#[derive(Clone, Debug)]
+struct Row {
+    dataset: String,
+    method: String,
+    mode: String,
+    outliers: usize,
+    seed: u64,
+    ate: f64,
+    success: bool,
+    precision: f64,
+    recall: f64,
+    iterations: usize,
+    seconds: f64,
+    time_ratio: f64,
+}
+
+fn run_one(
+    d: &Dataset,
+    m: &str,
+    mode_name: &str,
+    outliers: usize,
+    seed: u64,
+    args: &Args,
+) -> Result<Row, SlamError> {
+    let corrupted = corrupt(
+        &d.graph,
+        &CorruptOptions {
+            outliers,
+            mode: mode(mode_name)?,
+            group_size: args.group_size,
+            information: OutlierInformation::Copy,
+            seed,
+            switchable: false,
+        },
+    )?;
+    let out = solve(&corrupted.graph, &d.path, method(m)?)?;
+    let three_d = d.graph.is_3d();
+    let (value, success) = match &d.truth {
+        Some(t) => {
+            let a = ate(&out.poses, t, three_d)?;
+            (a, a <= d.clean_ate + args.margin)
+        }
+        None => {
+            let a = ate(&out.poses, &d.clean, three_d)?;
+            (a, a <= args.margin)
+        }
+    };
+    let (precision, recall) = robust::precision_recall(&out.rejected, &corrupted.outliers);
+    Ok(Row {
+        dataset: d.name.clone(),
+        method: m.to_string(),
+        mode: mode_name.to_string(),
+        outliers,
+        seed,
+        ate: value,
+        success,
+        precision,
+        recall,
+        iterations: out.iterations,
+        seconds: out.seconds,
+        time_ratio: out.seconds / d.clean_seconds.max(1e-9),
+    })
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 { f64::NAN } else { s / n as f64 }
+}
+
+fn summary(rows: &[Row], datasets: &[Dataset], out: &Path) -> Result<(), SlamError> {
+    let mut md = String::new();
+    md.push_str("# Robust back-ends: measured\n\nGenerated by `robust_benchmark`; one row per dataset, method and number of outliers, over all modes and seeds run. `success` is the share of runs whose ATE is within the margin of the outlier-free optimum's; P/R are the mean precision and recall of the rejected edges (scale < 0.5); `time×` is the mean solve time over the outlier-free L2 solve's.\n\n");
+    for d in datasets {
+        md.push_str(&format!(
+            "## {}\n\nOutlier-free L2 optimum: ATE {:.4} m{} in {:.3} s.\n\n| method | mode | outliers | runs | success | mean ATE [m] | P | R | iterations | time× |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+            d.name,
+            d.clean_ate,
+            if d.truth.is_some() { "" } else { " (no ground truth: ATE against the outlier-free optimum)" },
+            d.clean_seconds
+        ));
+        let mut groups: BTreeMap<(String, String, usize), Vec<&Row>> = BTreeMap::new();
+        for r in rows.iter().filter(|r| r.dataset == d.name) {
+            groups
+                .entry((r.method.clone(), r.mode.clone(), r.outliers))
+                .or_default()
+                .push(r);
+        }
+        for ((m, mode, n), g) in &groups {
+            md.push_str(&format!(
+                "| {m} | {mode} | {n} | {} | {:.0}% | {:.4} | {:.3} | {:.3} | {:.1} | {:.2} |\n",
+                g.len(),
+                100.0 * g.iter().filter(|r| r.success).count() as f64 / g.len() as f64,
+                mean(g.iter().map(|r| r.ate)),
+                mean(g.iter().map(|r| r.precision)),
+                mean(g.iter().map(|r| r.recall)),
+                mean(g.iter().map(|r| r.iterations as f64)),
+                mean(g.iter().map(|r| r.time_ratio)),
+            ));
+        }
+        md.push('\n');
+        // One ATE plot per mode: mean ATE against the number of outliers, one line per method.
+        let modes: std::collections::BTreeSet<&str> = groups.keys().map(|k| k.1.as_str()).collect();
+        for mode in modes {
+            let mut by_method: BTreeMap<&str, Vec<(f64, f64)>> = BTreeMap::new();
+            for ((m, md_, n), g) in &groups {
+                if md_ == mode {
+                    by_method
+                        .entry(m.as_str())
+                        .or_default()
+                        .push((*n as f64, mean(g.iter().map(|r| r.ate))));
+                }
+            }
+            let chart = LineChart {
+                title: format!("{}: ATE against outliers ({mode})", d.name),
+                x_label: "outlier loop closures".into(),
+                y_label: "mean ATE RMSE [m]".into(),
+                series: by_method
+                    .into_iter()
+                    .map(|(name, points)| Series {
+                        name: name.to_string(),
+                        points,
+                        band: None,
+                    })
+                    .collect(),
+                log_x: false,
+            };
+            plot_lines(&chart, &out.join(format!("{}_{mode}_ate.svg", d.name)))?;
+        }
+    }
+    io::write_atomically(&out.join("summary.md"), |w: &mut dyn Write| {
+        w.write_all(md.as_bytes())
+    })?;
+    Ok(())
+}
+
+/// The pictures of Sünderhauf's Fig. 1: L2 bent by 100 random outliers, SC unbent.
+fn pictures(d: &Dataset, out: &Path) -> Result<(), SlamError> {
+    let corrupted = corrupt(
+        &d.graph,
+        &CorruptOptions {
+            outliers: 100,
+            seed: 0,
+            ..Default::default()
+        },
+    )?;
+    let before: Vec<[f64; 3]> = io::trajectory(&d.graph.vertices)
+        .iter()
+        .map(|(_, p)| (*p.translation()).into())
+        .collect();
+    let index: BTreeMap<u64, usize> = d.graph.vertices.keys().enumerate().map(|(i, id)| (*id, i)).collect();
+    let loops: Vec<(usize, usize)> = corrupted
+        .graph
+        .loop_closures()
+        .filter_map(|e| Some((*index.get(&e.from)?, *index.get(&e.to)?)))
+        .collect();
+    for (name, m) in [("l2", RobustMethod::None), ("sc", RobustMethod::Switchable(1.0))] {
+        let o = solve(&corrupted.graph, &d.path, m)?;
+        let after: Vec<[f64; 3]> = o.poses.iter().map(|(_, p)| (*p.translation()).into()).collect();
+        let data = PlotData {
+            title: format!("{}, 100 random outliers, {name}", d.name),
+            before: before.clone(),
+            after,
+            truth: None,
+            loops: loops.clone(),
+            three_d: d.graph.is_3d(),
+        };
+        plot_trajectories(&data, &out.join(format!("{}_100_random_{name}.svg", d.name)))?;
+    }
+    Ok(())
+}
+
+fn main() {
+    let args = Args::parse();
+    if let Err(e) = run(&args) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run(args: &Args) -> Result<(), SlamError> {
+    std::fs::create_dir_all(&args.out).map_err(|e| SlamError::Graph {
+        message: format!("{}: {e}", args.out.display()),
+    })?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.jobs.max(1))
+        .build()
+        .map_err(|e| SlamError::Graph { message: e.to_string() })?;
+    let datasets = args
+        .datasets
+        .iter()
+        .map(|d| load(args, d))
+        .collect::<Result<Vec<_>, _>>()?;
+    let csv_path = args.out.join("runs.csv");
+    let csv = Mutex::new(File::create(&csv_path).map_err(|e| SlamError::Graph {
+        message: format!("{}: {e}", csv_path.display()),
+    })?);
+    if let Ok(mut f) = csv.lock() {
+        let _ = writeln!(f, "dataset,method,mode,outliers,seed,ate_rmse,success,precision,recall,iterations,seconds,time_ratio");
+    }
+    let mut jobs = Vec::new();
+    for (di, _) in datasets.iter().enumerate() {
+        for mode in &args.modes {
+            for &n in &args.outliers {
+                for seed in 0..args.seeds {
+                    for m in &args.methods {
+                        jobs.push((di, m.clone(), mode.clone(), n, seed));
+                    }
+                }
+            }
+        }
+    }
+    let total = jobs.len();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let rows: Vec<Row> = pool.install(|| {
+        jobs.par_iter()
+            .filter_map(|(di, m, mode, n, seed)| {
+                let d = &datasets[*di];
+                match run_one(d, m, mode, *n, *seed, args) {
+                    Ok(r) => {
+                        if let Ok(mut f) = csv.lock() {
+                            let _ = writeln!(
+                                f,
+                                "{},{},{},{},{},{:.6},{},{:.4},{:.4},{},{:.4},{:.3}",
+                                r.dataset, r.method, r.mode, r.outliers, r.seed, r.ate, r.success,
+                                r.precision, r.recall, r.iterations, r.seconds, r.time_ratio
+                            );
+                        }
+                        let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                        if k.is_multiple_of(50) || k == total {
+                            eprintln!("{k}/{total} runs");
+                        }
+                        Some(r)
+                    }
+                    Err(e) => {
+                        eprintln!("{} {m} {mode} {n} seed {seed}: {e}", d.name);
+                        None
+                    }
+                }
+            })
+            .collect()
+    });
+    summary(&rows, &datasets, &args.out)?;
+    if let Some(d) = datasets.iter().find(|d| d.name == "m3500") {
+        pictures(d, &args.out)?;
+    }
+    println!("{} runs; wrote {} and summary.md", rows.len(), csv_path.display());
+    Ok(())
+}
