@@ -38,7 +38,6 @@
 use nalgebra::{DMatrix, DVector};
 use sextant_core::{Error, Factor, Key, NoiseModel, Variable, downcast};
 
-
 /// The starting v₀ of a covariance variable (see the [module docs](self)).
 pub const INITIAL_V: f64 = 1e-2;
 
@@ -200,7 +199,13 @@ impl<F: Factor> Factor for Dce<F> {
                 // Column-major 2m × (Σ dim + m): F's columns first, then one per vᵢ.
                 let inner_cols = j.len() / (2 * m) - m;
                 let mut inner_j = vec![0.0; m * inner_cols];
-                whitened(&self.inner, &self.noise, &vars[..n], data, Some(&mut inner_j))?;
+                whitened(
+                    &self.inner,
+                    &self.noise,
+                    &vars[..n],
+                    data,
+                    Some(&mut inner_j),
+                )?;
                 j.iter_mut().for_each(|x| *x = 0.0);
                 for (out, col) in j.chunks_exact_mut(2 * m).zip(inner_j.chunks_exact(m)) {
                     for i in 0..m {
@@ -256,7 +261,9 @@ impl<F: Factor> ClosedFormDce<F> {
         let mut u = vec![0.0; self.inner.residual_dim()];
         whitened(&self.inner, &self.noise, vars, &mut u, None)?;
         Ok(log_scale(
-            &u.into_iter().map(optimal_log_covariance).collect::<Vec<_>>(),
+            &u.into_iter()
+                .map(optimal_log_covariance)
+                .collect::<Vec<_>>(),
         ))
     }
 }

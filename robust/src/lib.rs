@@ -13,16 +13,13 @@
 //! | [`Dce`], [`ClosedFormDce`], [`covariance_variable`] | covariances as variables (DCE, cDCE) | Pfeifer, Lange & Protzel, MFI 2017 |
 //! | [`MaxMixture`] | max-mixtures with a null hypothesis | Olson & Agarwal, RSS 2012 |
 //! | [`Gnc`] | graduated non-convexity (TLS, Geman-McClure) | Yang et al., RA-L 2020 |
-//! | [`Bounded`] | a box-constrained vector variable (switches, log-covariances) | |
 
-mod bounded;
 pub mod covariance;
 mod gnc;
 mod kernels;
 mod maxmix;
 mod switchable;
 
-pub use bounded::Bounded;
 pub use covariance::{ClosedFormDce, Dce, covariance_variable};
 pub use gnc::{Gnc, GncLoss, GncOptions, GncSummary, chi2_quantile_99};
 pub use kernels::{Barron, Cauchy, Dcs, GemanMcClure, Huber, PseudoHuber, Scaled, Tukey, Welsch};

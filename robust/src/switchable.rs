@@ -9,17 +9,20 @@
 //!
 //! so an outlier can lower its cost by switching itself off, at the price of the prior.
 
+use nalgebra::Vector1;
 use sextant_core::{Error, Factor, Key, NoiseModel, Variable, downcast};
 use sextant_factors::Prior;
-use sextant_manifolds::Manifold;
 
-use crate::bounded::Bounded;
-
-/// The switch function ψ and the switch variable's box.
+/// The switch function ψ. Its argument is clamped, not the variable: outside the range ψ is
+/// flat (ψ′ = 0) and the prior alone moves the switch back. Clamping the variable in its
+/// retraction instead (as Vertigo's vertex does) makes every step that crosses the bound
+/// decrease the cost less than the linear model predicted, which slows Levenberg-Marquardt
+/// to a crawl on large graphs; at the optimum both are the same, since the cost
+/// ψ²χ² + (1 − s)²/σ² is smallest at s = 1/(1 + σ²χ²) ∈ (0, 1].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum SwitchFunction {
-    /// ψ(s) = s with s clamped to [0, 1]: the form Vertigo ships and the paper recommends
-    /// (initial value 1, prior mean 1, prior σ 1).
+    /// ψ(s) = clamp(s, 0, 1): the form Vertigo ships and the paper recommends (initial value
+    /// 1, prior mean 1, prior σ 1).
     #[default]
     Linear,
     /// ψ(s) = 1 / (1 + e⁻ˢ) with s clamped to [−10, 10]: the paper's first form (initial
@@ -32,18 +35,11 @@ impl SwitchFunction {
     pub fn apply(self, s: f64) -> (f64, f64) {
         match self {
             Self::Linear => (s, 1.0),
-            Self::Sigmoid => {
+            Self::Sigmoid if (-10.0..=10.0).contains(&s) => {
                 let p = 1.0 / (1.0 + (-s).exp());
                 (p, p * (1.0 - p))
             }
-        }
-    }
-
-    /// The box the switch variable lives in.
-    pub fn bounds(self) -> (f64, f64) {
-        match self {
-            Self::Linear => (0.0, 1.0),
-            Self::Sigmoid => (-10.0, 10.0),
+            Self::Sigmoid => (1.0 / (1.0 + (-s.clamp(-10.0, 10.0)).exp()), 0.0),
         }
     }
 
@@ -63,10 +59,9 @@ impl SwitchFunction {
         }
     }
 
-    /// A switch variable at `value`, in this function's box.
-    pub fn variable(self, value: f64) -> Bounded {
-        let (lo, hi) = self.bounds();
-        Bounded::scalar(value, lo, hi)
+    /// A switch variable at `value`.
+    pub fn variable(self, value: f64) -> Vector1<f64> {
+        Vector1::new(value)
     }
 
     /// The prior factor on the switch `key` with mean `mean` and its noise model (σ).
@@ -75,7 +70,7 @@ impl SwitchFunction {
         key: Key,
         mean: f64,
         sigma: f64,
-    ) -> Result<(Prior<Bounded>, NoiseModel), Error> {
+    ) -> Result<(Prior<Vector1<f64>>, NoiseModel), Error> {
         Ok((
             Prior::new(key, self.variable(mean)),
             NoiseModel::isotropic(1, sigma)?,
@@ -84,7 +79,7 @@ impl SwitchFunction {
 }
 
 /// A factor F whose residual is scaled by ψ(s) of the switch variable s (a scalar
-/// [`Bounded`], see [`SwitchFunction::variable`]), keyed after F's own keys.
+/// `Vector1`, see [`SwitchFunction::variable`]), keyed after F's own keys.
 ///
 /// The noise model stays F's: a scalar factor commutes with whitening, so ‖R ψ r‖² = ψ²‖R r‖².
 /// Jacobian: [ψ ∂r/∂x, ψ′(s) r], the switch column last.
@@ -137,16 +132,8 @@ impl<F: Factor> Factor for Switchable<F> {
         jacobian: Option<&mut [f64]>,
     ) -> Result<(), Error> {
         let n = vars.len() - 1;
-        let switch = downcast::<Bounded>(self.switch(), vars[n])?;
-        if switch.dim() != 1 {
-            return Err(Error::FactorDimension {
-                factor: self.name(),
-                keys: self.keys.clone(),
-                expected: 1,
-                found: switch.dim(),
-            });
-        }
-        let (psi, dpsi) = self.function.apply(switch.first());
+        let switch = downcast::<Vector1<f64>>(self.switch(), vars[n])?;
+        let (psi, dpsi) = self.function.apply(switch.x);
         let m = residual.len();
         match jacobian {
             Some(j) => {

@@ -15,8 +15,8 @@ use sextant_core::{
 use sextant_factors::{Between, G2oChart};
 use sextant_manifolds::{LieGroup, Se2, Se3};
 use sextant_robust::{
-    Bounded, Cauchy, ClosedFormDce, Dce, Dcs, Gnc, GncLoss, GncOptions, Huber, MaxMixture,
-    SwitchFunction, Switchable, covariance_variable,
+    Cauchy, ClosedFormDce, Dce, Dcs, Gnc, GncLoss, GncOptions, Huber, MaxMixture, SwitchFunction,
+    Switchable, covariance_variable,
 };
 
 fn x(i: u64) -> Key {
@@ -435,9 +435,9 @@ fn switches_identify_the_outliers() {
         let s = b
             .problem
             .values()
-            .get::<Bounded>(Key::new('s', k as u64))
+            .get::<nalgebra::Vector1<f64>>(Key::new('s', k as u64))
             .unwrap()
-            .first();
+            .x;
         assert_eq!(s < 0.5, l.3, "loop {k} ({}, {}) switch {s}", l.0, l.1);
     }
 }

@@ -183,18 +183,28 @@ fn print_report(out: &Calibrated, truth: &BTreeMap<String, f64>) {
         out.summary.final_cost,
         out.summary.termination
     );
-    eprintln!("{:<16} {:>12} {:>11} {:>12}  note", "parameter", "estimate", "std", "truth");
+    eprintln!(
+        "{:<16} {:>12} {:>11} {:>12}  note",
+        "parameter", "estimate", "std", "truth"
+    );
     for (name, segs) in by_name(out) {
         let last = segs[segs.len() - 1];
         let std = last.std.map_or("-".to_string(), |s| format!("{s:.3e}"));
-        let t = truth.get(name).map_or("-".to_string(), |v| format!("{v:.6}"));
+        let t = truth
+            .get(name)
+            .map_or("-".to_string(), |v| format!("{v:.6}"));
         let note = match (last.std, last.observed, segs.len()) {
             (None, _, _) => "held at the initial guess".to_string(),
-            (Some(_), false, _) => "NOT OBSERVABLE from this run: the data barely narrow the prior".to_string(),
+            (Some(_), false, _) => {
+                "NOT OBSERVABLE from this run: the data barely narrow the prior".to_string()
+            }
             (_, _, n) if n > 1 => format!("{n} segments; last shown"),
             _ => String::new(),
         };
-        eprintln!("{name:<16} {:>12.6} {std:>11} {t:>12}  {note}", last.estimate);
+        eprintln!(
+            "{name:<16} {:>12.6} {std:>11} {t:>12}  {note}",
+            last.estimate
+        );
     }
     if let Some(e) = &out.marginals_error {
         eprintln!("marginal covariances unavailable: {e}");
@@ -203,7 +213,10 @@ fn print_report(out: &Calibrated, truth: &BTreeMap<String, f64>) {
         eprintln!(
             "covariance of {}: σ {:?} (minimum {:?})",
             c.sensor,
-            c.sigma.iter().map(|s| format!("{s:.3e}")).collect::<Vec<_>>(),
+            c.sigma
+                .iter()
+                .map(|s| format!("{s:.3e}"))
+                .collect::<Vec<_>>(),
             c.min_sigma
         );
     }
@@ -349,7 +362,10 @@ fn plots(
             series,
             log_x: false,
         };
-        plot_lines(&chart, &with_suffix(prefix, &format!("_covariance_{}.svg", c.sensor)))?;
+        plot_lines(
+            &chart,
+            &with_suffix(prefix, &format!("_covariance_{}.svg", c.sensor)),
+        )?;
     }
     write_atomically(&with_suffix(prefix, "_history.csv"), |w: &mut dyn Write| {
         w.write_all(csv.as_bytes())

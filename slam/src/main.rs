@@ -237,7 +237,6 @@ fn linear_solver(arg: SolverArg, threads: usize) -> Box<dyn LinearSolver> {
     }
 }
 
-
 /// Reads a graph, with a progress bar on stderr for files over 4 MB.
 fn load(path: &Path, options: &ReadOptions) -> Result<io::Loaded, SlamError> {
     let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
@@ -252,8 +251,6 @@ fn load(path: &Path, options: &ReadOptions) -> Result<io::Loaded, SlamError> {
     bar.finish_and_clear();
     Ok(loaded?)
 }
-
-
 
 fn iteration_line(r: &IterationRecord, start: Instant) -> String {
     format!(
@@ -347,12 +344,9 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
     };
     let summaries = rp.optimize(&mut run)?;
     let iterations: usize = summaries.iter().map(|s| s.iterations.len()).sum();
-    let mut summary: Summary = summaries
-        .last()
-        .cloned()
-        .ok_or_else(|| SlamError::Graph {
-            message: "the optimiser did not run".into(),
-        })?;
+    let mut summary: Summary = summaries.last().cloned().ok_or_else(|| SlamError::Graph {
+        message: "the optimiser did not run".into(),
+    })?;
     if let Some(first) = summaries.first() {
         summary.initial_chi2 = first.initial_chi2;
         summary.initial_cost = first.initial_cost;

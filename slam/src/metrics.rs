@@ -277,4 +277,3 @@ mod tests {
         assert!((stats.rmse - 7.5f64.sqrt()).abs() < 1e-15);
     }
 }
-

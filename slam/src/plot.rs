@@ -258,7 +258,10 @@ const PALETTE: [RGBColor; 8] = [
 
 impl LineChart {
     fn bounds(&self) -> ((f64, f64), (f64, f64)) {
-        let (mut x, mut y) = ((f64::INFINITY, f64::NEG_INFINITY), (f64::INFINITY, f64::NEG_INFINITY));
+        let (mut x, mut y) = (
+            (f64::INFINITY, f64::NEG_INFINITY),
+            (f64::INFINITY, f64::NEG_INFINITY),
+        );
         let mut add = |px: f64, py: f64| {
             if px.is_finite() && py.is_finite() && (!self.log_x || px > 0.0) {
                 x = (x.0.min(px), x.1.max(px));
@@ -330,9 +333,11 @@ impl Drawable for LineChart {
                             PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
                         });
                     chart
-                        .draw_series(s.points.iter().map(|&(x, y)| {
-                            Circle::new((fix(x), y), 3, color.filled())
-                        }))
+                        .draw_series(
+                            s.points
+                                .iter()
+                                .map(|&(x, y)| Circle::new((fix(x), y), 3, color.filled())),
+                        )
                         .map_err(|e| e.to_string())?;
                 }
                 chart
@@ -346,13 +351,17 @@ impl Drawable for LineChart {
             }};
         }
         if self.log_x {
-            body!(builder
-                .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
-                .map_err(|e| e.to_string())?);
+            body!(
+                builder
+                    .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
+                    .map_err(|e| e.to_string())?
+            );
         } else {
-            body!(builder
-                .build_cartesian_2d(x0..x1, y0..y1)
-                .map_err(|e| e.to_string())?);
+            body!(
+                builder
+                    .build_cartesian_2d(x0..x1, y0..y1)
+                    .map_err(|e| e.to_string())?
+            );
         }
         root.present().map_err(|e| e.to_string())
     }
@@ -384,11 +393,16 @@ impl Drawable for ColouredPath {
         let (lo, hi) = self
             .points
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.2), b.max(p.2)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                (a.min(p.2), b.max(p.2))
+            });
         let span = (hi - lo).max(1e-12);
         let mut chart = ChartBuilder::on(&root)
             .caption(
-                format!("{} ({}: {lo:.5} blue to {hi:.5} red)", self.title, self.label),
+                format!(
+                    "{} ({}: {lo:.5} blue to {hi:.5} red)",
+                    self.title, self.label
+                ),
                 ("sans-serif", 18),
             )
             .margin(12)

@@ -14,8 +14,8 @@ use std::sync::Arc;
 use nalgebra::DVector;
 use sextant_core::{Factor, FactorId, Key, NoiseModel, Problem, RobustKernel, Summary};
 use sextant_robust::{
-    Bounded, Cauchy, ClosedFormDce, Component, Dce, Dcs, GemanMcClure, Gnc, GncLoss, GncOptions,
-    Huber, MaxMixture, SwitchFunction, Switchable, Tukey, covariance, covariance_variable,
+    Cauchy, ClosedFormDce, Component, Dce, Dcs, GemanMcClure, Gnc, GncLoss, GncOptions, Huber,
+    MaxMixture, SwitchFunction, Switchable, Tukey, covariance, covariance_variable,
 };
 
 use crate::SlamError;
@@ -427,11 +427,11 @@ impl RobustProblem {
                     kernel.evaluate(s)[1].max(0.0).sqrt()
                 }
                 Plan::Switch(key, function) => {
-                    function.apply(values.get::<Bounded>(*key)?.first()).0
+                    function
+                        .apply(values.get::<nalgebra::Vector1<f64>>(*key)?.x)
+                        .0
                 }
-                Plan::Dce(key) => {
-                    covariance::scale(values.get::<DVector<f64>>(*key)?.as_slice())
-                }
+                Plan::Dce(key) => covariance::scale(values.get::<DVector<f64>>(*key)?.as_slice()),
                 Plan::ClosedFormDce => {
                     let f = ClosedFormDce::new(
                         edge_factor(edge, self.convention),

@@ -271,7 +271,11 @@ fn robust_methods_survive_a_corrupted_graph() {
         .collect();
     let hits = rejected.iter().filter(|r| outliers.contains(r)).count();
     assert_eq!(hits, 50, "recall: {rejected:?}");
-    assert!(rejected.len() <= 55, "precision: {} rejected", rejected.len());
+    assert!(
+        rejected.len() <= 55,
+        "precision: {} rejected",
+        rejected.len()
+    );
 
     let dcs = run("dcs:1", &corrupted);
     assert!(dcs["ate_rmse"].as_f64().unwrap() < 0.3, "{dcs}");
@@ -297,5 +301,9 @@ fn robust_methods_survive_a_corrupted_graph() {
 
     let bad = sextant(&["optimize", corrupted.to_str().unwrap(), "--robust", "huber"]);
     assert!(!bad.status.success());
-    assert!(text(&bad.stderr).contains("needs a parameter"), "{}", text(&bad.stderr));
+    assert!(
+        text(&bad.stderr).contains("needs a parameter"),
+        "{}",
+        text(&bad.stderr)
+    );
 }

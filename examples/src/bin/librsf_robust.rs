@@ -54,20 +54,29 @@
 //! turned by π).
 //!
 //! **SLAM** (Corridor and Lecture_Hall): the odometry chain, a prior (σ 1 mm, 1 mrad) holding
-//! the first pose at the identity, and every `loop` candidate with similarity ≥
-//! `--min-similarity` (default 0: all of them) a factor saying the two poses' positions
-//! coincide, residual p(t₁) − p(t₂), isotropic σ = `--loop-sigma`. The readme gives no loop
-//! σ, so the default is 1 m; libRSF's own `config/Default_SLAM_2D.yaml` uses σ 0.5 m and only
-//! the candidates with similarity ≥ 0.43. The initial guess is dead reckoning. The metric is
-//! the ATE (translational RMSE after an SE(2) Umeyama alignment) against the ground truth's
-//! positions matched by time.
+//! the first pose at the identity, and every `loop` candidate with similarity at or above a
+//! threshold a factor saying the two poses' positions coincide, residual p(t₁) − p(t₂),
+//! written as a `Residual<6, 2>` over (Se2, Se2) and differentiated by `AutoDiff`, isotropic
+//! σ = `--loop-sigma`. Each run is solved once per threshold of `--min-similarity`, by default
+//! 0 (every candidate) and 0.43 (libRSF's `config/Default_SLAM_2D.yaml`). The readme gives no
+//! loop σ, so the default is 1 m (that libRSF configuration uses 0.5 m). The initial guess is
+//! dead reckoning. The metric is the ATE (translational RMSE after an SE(2) Umeyama alignment)
+//! against the ground truth's positions matched by time.
 //!
 //! **Error models**, on the range or loop factors only: `gaussian` (plain least squares),
 //! `dce` (one covariance variable per factor, starting at the record's covariance), `cdce`,
 //! `sc` (linear switch, initial 1, prior mean 1, σ 1) and `dcs` (Φ = 1). libRSF's configs use
-//! other parameters for SC and DCS; these are the values of the original papers. Everything is
-//! solved with Levenberg-Marquardt, at most `--max-iterations` (200) iterations, single
-//! threaded by default.
+//! other parameters for SC and DCS (`parameter: 1e-2` and `1e3`); these are the values of the
+//! original papers. Everything is solved with Levenberg-Marquardt, at most `--max-iterations`
+//! (200) iterations, single threaded by default.
+//!
+//! **Rows that are not one of the five models**: `initial (dead reckoning)` scores the initial
+//! guess; `X (from cDCE's solution)` solves model X again started at cDCE's solution
+//! (`--restart-from`, off with `--no-restart`), which tells a model's own optimum from a local
+//! minimum it reached from dead reckoning; and in the SLAM runs `reference: Gaussian on the …`
+//! keeps only the candidates whose ends are at most `--reference-distance` (1 m) apart in the
+//! ground truth. That row uses the ground truth to drop the false candidates: it is a yardstick
+//! for what the loop factors can give, not a method.
 
 #![allow(clippy::print_stdout)]
 
@@ -121,9 +130,14 @@ struct Args {
     /// Standard deviation of a loop candidate's position residual [m].
     #[arg(long, default_value_t = 1.0)]
     loop_sigma: f64,
-    /// Use only the loop candidates with at least this similarity (libRSF uses 0.43).
-    #[arg(long, default_value_t = 0.0)]
-    min_similarity: f64,
+    /// Similarity thresholds: the SLAM runs are solved once per value with the loop
+    /// candidates at or above it (0: all; libRSF's configuration uses 0.43).
+    #[arg(long, value_delimiter = ',', default_value = "0,0.43")]
+    min_similarity: Vec<f64>,
+    /// The reference row of each SLAM run keeps the candidates whose ends are at most this far
+    /// apart in the ground truth [m].
+    #[arg(long, default_value_t = 1.0)]
+    reference_distance: f64,
     /// How an odometry record becomes a relative pose.
     #[arg(long, value_enum, default_value = "euler")]
     odometry: Discretisation,
@@ -133,15 +147,30 @@ struct Args {
     /// Threads of the linearisation (0: all cores).
     #[arg(long, default_value_t = 1)]
     threads: usize,
+    /// Solve the other models a second time, started at this model's solution (telling a
+    /// model's optimum from a local minimum reached from dead reckoning).
+    #[arg(long, value_enum, default_value = "cdce")]
+    restart_from: Model,
+    /// Do not solve from `--restart-from`'s solution.
+    #[arg(long)]
+    no_restart: bool,
+    /// Print every solve's iteration table to stderr.
+    #[arg(long)]
+    verbose: bool,
 }
 
 /// How the range or loop factors' errors are modelled.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, ValueEnum)]
 enum Model {
+    /// Plain least squares with the record's covariance.
     Gaussian,
+    /// Dynamic covariance estimation: a covariance variable per factor.
     Dce,
+    /// DCE's closed form.
     Cdce,
+    /// Switchable constraints, linear switch, prior σ 1.
     Sc,
+    /// Dynamic covariance scaling, Φ = 1.
     Dcs,
 }
 
@@ -262,7 +291,7 @@ impl Timeline {
         poses
     }
 
-    /// The poses with dead-reckoned initial values and the odometry factors.
+    /// The poses, at `initial`, and the odometry factors.
     fn add_to(&self, problem: &mut Problem, initial: &[Se2]) -> Result<()> {
         for (k, pose) in initial.iter().enumerate() {
             problem.add_variable(x(k), *pose);
@@ -372,58 +401,99 @@ fn optimizer(args: &Args) -> LevenbergMarquardt {
     LevenbergMarquardt::new(Options {
         max_iterations: args.max_iterations,
         num_threads: args.threads,
-        function_tolerance: std::env::var("LIBRSF_FTOL").ok().and_then(|v| v.parse().ok()).unwrap_or(1e-6),
         ..Default::default()
     })
 }
 
-/// Solves `problem` and scores it.
-#[allow(clippy::too_many_arguments)]
-fn solve_and_score(
-    args: &Args,
-    mut problem: Problem,
-    n: usize,
-    truth: &[(usize, Vector2<f64>)],
+/// What a solve is scored against and how it is labelled.
+struct Scoring<'a> {
     experiment: &'static str,
-    dataset: &str,
-    model: Model,
-    unaligned: bool,
-) -> Result<Row> {
-    let start = Instant::now();
-    let summary = optimizer(args).optimize(&mut problem)?;
-    let seconds = start.elapsed().as_secs_f64();
-    if std::env::var_os("LIBRSF_DEBUG").is_some() {
-        eprintln!("{summary}");
+    dataset: &'a str,
+    /// Number of poses (`x(0)` … `x(n − 1)`).
+    n: usize,
+    truth: &'a [(usize, Vector2<f64>)],
+    /// Whether the estimate is in the ground truth's frame (then the unaligned RMSE is
+    /// reported too).
+    same_frame: bool,
+}
+
+impl Scoring<'_> {
+    /// The scores of the poses `estimate`.
+    fn row(&self, model: String, estimate: &[Se2]) -> Result<Row> {
+        Ok(Row {
+            experiment: self.experiment,
+            dataset: self.dataset.to_owned(),
+            model,
+            rmse: if self.same_frame {
+                Some(position_error(estimate, self.truth, Alignment::None)?)
+            } else {
+                None
+            },
+            ate: position_error(estimate, self.truth, Alignment::Se2)?,
+            iterations: 0,
+            seconds: 0.0,
+            termination: "–".to_owned(),
+        })
     }
-    let estimate = poses(&problem, n)?;
-    let rmse = if unaligned {
-        Some(position_error(&estimate, truth, Alignment::None)?)
-    } else {
-        None
-    };
-    let ate = position_error(&estimate, truth, Alignment::Se2)?;
-    let row = Row {
-        experiment,
-        dataset: dataset.to_owned(),
-        model: model.name().to_owned(),
-        rmse,
-        ate,
-        iterations: summary.iterations.len(),
-        seconds,
-        termination: termination_name(summary.termination).to_owned(),
-    };
-    eprintln!(
-        "{experiment} {dataset} {}: {}ATE {:.3} m, {} iterations, {:.2} s, {}",
-        row.model,
-        row.rmse
-            .map(|r| format!("RMSE {r:.3} m, "))
-            .unwrap_or_default(),
-        row.ate,
-        row.iterations,
-        row.seconds,
-        row.termination
-    );
-    Ok(row)
+
+    /// Solves `problem` and scores it; returns the row and the poses.
+    fn solve(&self, args: &Args, mut problem: Problem, model: String) -> Result<(Row, Vec<Se2>)> {
+        let start = Instant::now();
+        let summary = optimizer(args).optimize(&mut problem)?;
+        let seconds = start.elapsed().as_secs_f64();
+        if args.verbose {
+            eprintln!("{summary}");
+        }
+        let estimate = poses(&problem, self.n)?;
+        let row = Row {
+            iterations: summary.iterations.len(),
+            seconds,
+            termination: termination_name(summary.termination).to_owned(),
+            ..self.row(model, &estimate)?
+        };
+        eprintln!(
+            "{} {} {}: {}ATE {:.3} m, {} iterations, {:.2} s, {}",
+            self.experiment,
+            self.dataset,
+            row.model,
+            row.rmse
+                .map(|r| format!("RMSE {r:.3} m, "))
+                .unwrap_or_default(),
+            row.ate,
+            row.iterations,
+            row.seconds,
+            row.termination
+        );
+        Ok((row, estimate))
+    }
+
+    /// The initial guess's row, one solve per model from `initial` (the problem built by
+    /// `build`), and with `--restart-from` the other models again from that model's solution.
+    fn run(
+        &self,
+        args: &Args,
+        initial: &[Se2],
+        build: &dyn Fn(Model, &[Se2]) -> Result<Problem>,
+    ) -> Result<Vec<Row>> {
+        let mut rows = vec![self.row("initial (dead reckoning)".to_owned(), initial)?];
+        let mut restart = None;
+        for &model in &args.models {
+            let (row, estimate) =
+                self.solve(args, build(model, initial)?, model.name().to_owned())?;
+            rows.push(row);
+            if !args.no_restart && args.restart_from == model {
+                restart = Some(estimate);
+            }
+        }
+        if let Some(start) = restart {
+            let from = args.restart_from;
+            for &model in args.models.iter().filter(|&&m| m != from) {
+                let name = format!("{} (from {}'s solution)", model.name(), from.name());
+                rows.push(self.solve(args, build(model, &start)?, name)?.0);
+            }
+        }
+        Ok(rows)
+    }
 }
 
 fn termination_name(t: Termination) -> &'static str {
@@ -437,30 +507,6 @@ fn termination_name(t: Termination) -> &'static str {
         Termination::UserRequested => "stopped",
         Termination::NoVariables => "no variables",
     }
-}
-
-/// The initial guess's row.
-fn initial_row(
-    experiment: &'static str,
-    dataset: &str,
-    initial: &[Se2],
-    truth: &[(usize, Vector2<f64>)],
-    unaligned: bool,
-) -> Result<Row> {
-    Ok(Row {
-        experiment,
-        dataset: dataset.to_owned(),
-        model: "initial (dead reckoning)".to_owned(),
-        rmse: if unaligned {
-            Some(position_error(initial, truth, Alignment::None)?)
-        } else {
-            None
-        },
-        ate: position_error(initial, truth, Alignment::Se2)?,
-        iterations: 0,
-        seconds: 0.0,
-        termination: "–".to_owned(),
-    })
 }
 
 /// RMS over the steps of (‖ground truth step‖ − ‖measured translation‖), for both
@@ -563,10 +609,9 @@ fn ranging(args: &Args, noise: &str, notes: &mut String) -> Result<Vec<Row>> {
         mismatch[1],
     );
 
-    let mut rows = vec![initial_row("ranging", &dataset, &initial, &truth, true)?];
-    for &model in &args.models {
+    let build = |model: Model, start: &[Se2]| -> Result<Problem> {
         let mut problem = Problem::new();
-        timeline.add_to(&mut problem, &initial)?;
+        timeline.add_to(&mut problem, start)?;
         for (&id, &m) in &modules {
             let key = Key::new('l', id);
             problem.add_variable(key, m);
@@ -580,11 +625,57 @@ fn ranging(args: &Args, noise: &str, notes: &mut String) -> Result<Vec<Row>> {
             let noise = NoiseModel::isotropic(1, r.variance.sqrt())?;
             add_with_model(&mut problem, factor, noise, model, i as u64)?;
         }
-        rows.push(solve_and_score(
-            args, problem, n, &truth, "ranging", &dataset, model, true,
-        )?);
+        Ok(problem)
+    };
+    let scoring = Scoring {
+        experiment: "ranging",
+        dataset: &dataset,
+        n,
+        truth: &truth,
+        same_frame: true,
+    };
+    scoring.run(args, &initial, &build)
+}
+
+/// The SLAM problem: odometry, the prior on the first pose, and the loop factors between the
+/// pose pairs `loops` under `model`.
+fn slam_problem(
+    timeline: &Timeline,
+    start: &[Se2],
+    loops: &[(usize, usize)],
+    model: Model,
+    sigma: f64,
+) -> Result<Problem> {
+    let mut problem = Problem::new();
+    timeline.add_to(&mut problem, start)?;
+    problem.add_factor(
+        Prior::new(x(0), Se2::identity()),
+        NoiseModel::from_sigmas(&[1e-3, 1e-3, 1e-3])?,
+    )?;
+    for (i, &(a, b)) in loops.iter().enumerate() {
+        let factor = AutoDiff::new([x(a), x(b)], SamePosition);
+        add_with_model(
+            &mut problem,
+            factor,
+            NoiseModel::isotropic(2, sigma)?,
+            model,
+            i as u64,
+        )?;
     }
-    Ok(rows)
+    Ok(problem)
+}
+
+/// The ground-truth position nearest in time to `t` (`points` sorted by time), if within
+/// `tolerance`.
+fn truth_at(points: &[(f64, Vector2<f64>)], t: f64, tolerance: f64) -> Option<Vector2<f64>> {
+    let i = points.partition_point(|p| p.0 < t);
+    [i.checked_sub(1), Some(i)]
+        .into_iter()
+        .flatten()
+        .filter_map(|k| points.get(k))
+        .filter(|p| (p.0 - t).abs() <= tolerance)
+        .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+        .map(|p| p.1)
 }
 
 fn slam(args: &Args, name: &str, notes: &mut String) -> Result<Vec<Row>> {
@@ -601,56 +692,91 @@ fn slam(args: &Args, name: &str, notes: &mut String) -> Result<Vec<Row>> {
     let n = timeline.times.len();
     let initial = timeline.dead_reckoning(Se2::identity());
     let (truth, unmatched_truth) = match_truth(&gt, &timeline);
+    let mut gt_points: Vec<(f64, Vector2<f64>)> =
+        gt.points.iter().map(|p| (p.time, p.position)).collect();
+    gt_points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let gt_period = gt_points
+        .windows(2)
+        .map(|w| w[1].0 - w[0].0)
+        .fold(f64::INFINITY, f64::min);
 
-    let candidates: Vec<_> = input
-        .loops
-        .iter()
-        .filter(|l| l.similarity >= args.min_similarity)
-        .collect();
-    let mut loops = Vec::with_capacity(candidates.len());
-    let (mut unmatched, mut same) = (0, 0);
-    for l in &candidates {
-        match (timeline.pose_at(l.time), timeline.pose_at(l.time_ref)) {
-            (Some(a), Some(b)) if a != b => loops.push((a, b)),
-            (Some(_), Some(_)) => same += 1,
-            _ => unmatched += 1,
+    let mut rows = Vec::new();
+    for &threshold in &args.min_similarity {
+        let candidates: Vec<_> = input
+            .loops
+            .iter()
+            .filter(|l| l.similarity >= threshold)
+            .collect();
+        let mut loops = Vec::with_capacity(candidates.len());
+        let mut true_loops = Vec::new();
+        let (mut unmatched, mut same) = (0, 0);
+        for l in &candidates {
+            match (timeline.pose_at(l.time), timeline.pose_at(l.time_ref)) {
+                (Some(a), Some(b)) if a != b => {
+                    loops.push((a, b));
+                    let apart = truth_at(&gt_points, l.time, gt_period)
+                        .zip(truth_at(&gt_points, l.time_ref, gt_period))
+                        .map(|(p, q)| (p - q).norm());
+                    if apart.is_some_and(|d| d <= args.reference_distance) {
+                        true_loops.push((a, b));
+                    }
+                }
+                (Some(_), Some(_)) => same += 1,
+                _ => unmatched += 1,
+            }
         }
-    }
-    let _ = writeln!(
-        notes,
-        "- **{name}**: {n} poses (t = {:.1} … {:.1} s), {} odometry factors; {} of {} loop \
-         candidates with similarity ≥ {}, {} used, {unmatched} skipped (a stamp with no pose \
-         within {:.3} s), {same} skipped (both ends on one pose); loop σ {} m; {} \
-         ground-truth points matched ({unmatched_truth} not). First pose held at the identity \
-         by a prior; ATE after SE(2) alignment.",
-        timeline.times[0],
-        timeline.times[n - 1],
-        timeline.steps.len(),
-        candidates.len(),
-        input.loops.len(),
-        args.min_similarity,
-        loops.len(),
-        timeline.tolerance,
-        args.loop_sigma,
-        truth.len(),
-    );
-
-    let mut rows = vec![initial_row("SLAM", name, &initial, &truth, false)?];
-    for &model in &args.models {
-        let mut problem = Problem::new();
-        timeline.add_to(&mut problem, &initial)?;
-        problem.add_factor(
-            Prior::new(x(0), Se2::identity()),
-            NoiseModel::from_sigmas(&[1e-3, 1e-3, 1e-3])?,
+        let dataset = if threshold > 0.0 {
+            format!("{name}, similarity ≥ {threshold}")
+        } else {
+            format!("{name}, all candidates")
+        };
+        let _ = writeln!(
+            notes,
+            "- **{dataset}**: {n} poses (t = {:.1} … {:.1} s), {} odometry factors; {} of {} \
+             loop candidates, {} used ({} of them with ends ≤ {} m apart in the ground truth), \
+             {unmatched} skipped (a stamp with no pose within {:.3} s), {same} skipped (both \
+             ends on one pose); loop σ {} m; {} ground-truth points matched \
+             ({unmatched_truth} not). First pose held at the identity by a prior; ATE after \
+             SE(2) alignment.",
+            timeline.times[0],
+            timeline.times[n - 1],
+            timeline.steps.len(),
+            candidates.len(),
+            input.loops.len(),
+            loops.len(),
+            true_loops.len(),
+            args.reference_distance,
+            timeline.tolerance,
+            args.loop_sigma,
+            truth.len(),
+        );
+        let scoring = Scoring {
+            experiment: "SLAM",
+            dataset: &dataset,
+            n,
+            truth: &truth,
+            same_frame: false,
+        };
+        let build = |model: Model, start: &[Se2]| {
+            slam_problem(&timeline, start, &loops, model, args.loop_sigma)
+        };
+        let mut these = scoring.run(args, &initial, &build)?;
+        // A reference, not a method: it uses the ground truth to drop the false candidates.
+        let reference = slam_problem(
+            &timeline,
+            &initial,
+            &true_loops,
+            Model::Gaussian,
+            args.loop_sigma,
         )?;
-        for (i, &(a, b)) in loops.iter().enumerate() {
-            let factor = AutoDiff::new([x(a), x(b)], SamePosition);
-            let noise = NoiseModel::isotropic(2, args.loop_sigma)?;
-            add_with_model(&mut problem, factor, noise, model, i as u64)?;
-        }
-        rows.push(solve_and_score(
-            args, problem, n, &truth, "SLAM", name, model, false,
-        )?);
+        let label = format!(
+            "reference: Gaussian on the {} candidates ≤ {} m apart in the ground truth",
+            true_loops.len(),
+            args.reference_distance
+        );
+        let (row, _) = scoring.solve(args, reference, label)?;
+        these.insert(1.min(these.len()), row);
+        rows.extend(these);
     }
     Ok(rows)
 }

@@ -16,8 +16,11 @@
 //! | `absolute-position` | pose,x,y (2D) or pose,x,y,z (3D) | an antenna's position [m] at pose `pose` |
 //! | `gyroscope` | step,wx,wy,wz | mean turn rate [rad/s] from pose `step` to `step`+1 |
 //! | `accelerometer` | pose,fx,fy,fz | specific force [m/s²] in the body frame at pose `pose` (1..poses−1) |
+//! | `odometer` | step,v,omega | body forward velocity [m/s] and turn rate [rad/s], averaged over the step from pose `step` to `step`+1 (2D) |
+//! | `landmark-range-bearing` | pose,lx,ly,range,bearing | a known landmark's position [m] (world frame), its measured range [m] and bearing [rad] from pose `pose` (2D) |
 //!
-//! Each sensor's calibration parameters have fixed names (see [`SensorKind::parameters`]);
+//! Each sensor's calibration parameters have fixed names (see [`SensorKind::parameters`]; a
+//! `landmark-range-bearing` sensor has none, so it can neither borrow a calibration nor drift);
 //! the header gives their initial guesses, the nominal noise σ of the sensor's residual (used
 //! when covariances are not estimated) and the minimum σ (Σ_min, the lower bound when they
 //! are). A sensor may borrow another's calibration (`calibration_of`: loop closures seen by
@@ -51,6 +54,11 @@ pub enum SensorKind {
     Gyroscope,
     /// A 3-axis accelerometer.
     Accelerometer,
+    /// A velocity odometer (commanded or measured v, ω) with a velocity scale and a turn-rate
+    /// bias as calibration.
+    Odometer,
+    /// Range and bearing to landmarks whose positions are known; no calibration.
+    LandmarkRangeBearing,
 }
 
 impl SensorKind {
@@ -63,6 +71,8 @@ impl SensorKind {
             (Self::AbsolutePosition, true) => &["lever_x", "lever_y", "lever_z"],
             (Self::Gyroscope, _) => &["gyro_bias_x", "gyro_bias_y", "gyro_bias_z", "gyro_scale"],
             (Self::Accelerometer, _) => &["accel_bias_x", "accel_bias_y", "accel_bias_z"],
+            (Self::Odometer, _) => &["velocity_scale", "yaw_rate_bias"],
+            (Self::LandmarkRangeBearing, _) => &[],
         }
     }
 
@@ -75,6 +85,8 @@ impl SensorKind {
             (Self::AbsolutePosition, true) => &["pose", "x", "y", "z"],
             (Self::Gyroscope, _) => &["step", "wx", "wy", "wz"],
             (Self::Accelerometer, _) => &["pose", "fx", "fy", "fz"],
+            (Self::Odometer, _) => &["step", "v", "omega"],
+            (Self::LandmarkRangeBearing, _) => &["pose", "lx", "ly", "range", "bearing"],
         }
     }
 
@@ -89,8 +101,8 @@ impl SensorKind {
     /// The dimension of the sensor's residual.
     pub fn residual_dim(self, three_d: bool) -> usize {
         match (self, three_d) {
-            (Self::WheelEncoders | Self::ScanOdometry, _) => 3,
-            (Self::AbsolutePosition, false) => 2,
+            (Self::WheelEncoders | Self::ScanOdometry | Self::Odometer, _) => 3,
+            (Self::AbsolutePosition, false) | (Self::LandmarkRangeBearing, _) => 2,
             _ => 3,
         }
     }
@@ -235,7 +247,10 @@ fn check_header(h: &Header, path: &Path) -> Result<(), FileError> {
                 .chars()
                 .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
         {
-            return bad(&at("name"), format!("`{}` is not a plain file stem", s.name));
+            return bad(
+                &at("name"),
+                format!("`{}` is not a plain file stem", s.name),
+            );
         }
         if !names.insert(s.name.clone()) {
             return bad(&at("name"), format!("`{}` names two sensors", s.name));
@@ -261,7 +276,10 @@ fn check_header(h: &Header, path: &Path) -> Result<(), FileError> {
                 );
             }
             if !value.is_finite() {
-                return bad(&at("calibration"), format!("{name} = {value} is not finite"));
+                return bad(
+                    &at("calibration"),
+                    format!("{name} = {value} is not finite"),
+                );
             }
         }
         if s.calibration_of.is_none()
@@ -275,7 +293,24 @@ fn check_header(h: &Header, path: &Path) -> Result<(), FileError> {
         if let Some(w) = &s.random_walk
             && !(w.sigma.is_finite() && w.sigma > 0.0 && w.segment.is_finite() && w.segment > 0.0)
         {
-            return bad(&at("random_walk"), "sigma and segment must be positive".into());
+            return bad(
+                &at("random_walk"),
+                "sigma and segment must be positive".into(),
+            );
+        }
+        // A sensor without parameters has no calibration variable to share or to copy per
+        // segment; accepting either would silently mean nothing.
+        if params.is_empty() && s.random_walk.is_some() {
+            return bad(
+                &at("random_walk"),
+                format!("{:?} has no calibration to drift", s.kind),
+            );
+        }
+        if params.is_empty() && s.calibration_of.is_some() {
+            return bad(
+                &at("calibration_of"),
+                format!("{:?} has no calibration to borrow", s.kind),
+            );
         }
     }
     for (i, s) in h.sensors.iter().enumerate() {
@@ -318,7 +353,11 @@ fn read_csv(
             path,
             header.0,
             None,
-            format!("the header is `{}`, it must be `{}`", header.1, columns.join(",")),
+            format!(
+                "the header is `{}`, it must be `{}`",
+                header.1,
+                columns.join(",")
+            ),
         ));
     }
     let mut rows = Vec::new();
@@ -361,14 +400,24 @@ fn read_csv(
                 }
             } else {
                 let v: f64 = f.parse().map_err(|_| {
-                    FileError::new(&name, line, field.clone(), FileErrorKind::NotANumber {
-                        text: (*f).to_owned(),
-                    })
+                    FileError::new(
+                        &name,
+                        line,
+                        field.clone(),
+                        FileErrorKind::NotANumber {
+                            text: (*f).to_owned(),
+                        },
+                    )
                 })?;
                 if !v.is_finite() {
-                    return Err(FileError::new(&name, line, field, FileErrorKind::NotFinite {
-                        text: (*f).to_owned(),
-                    }));
+                    return Err(FileError::new(
+                        &name,
+                        line,
+                        field,
+                        FileErrorKind::NotFinite {
+                            text: (*f).to_owned(),
+                        },
+                    ));
                 }
                 row.values.push(v);
             }
@@ -397,9 +446,8 @@ pub fn truth_path(dir: &Path) -> PathBuf {
 pub fn read_dataset(dir: &Path) -> Result<Dataset, FileError> {
     let hp = header_path(dir);
     let text = std::fs::read_to_string(&hp).map_err(|e| FileError::io(&hp, "cannot read", e))?;
-    let header: Header = serde_json::from_str(&text).map_err(|e| {
-        invalid(&hp, e.line(), None, format!("not a data set header: {e}"))
-    })?;
+    let header: Header = serde_json::from_str(&text)
+        .map_err(|e| invalid(&hp, e.line(), None, format!("not a data set header: {e}")))?;
     check_header(&header, &hp)?;
     let mut streams = Vec::with_capacity(header.sensors.len());
     for s in &header.sensors {
@@ -454,14 +502,20 @@ pub fn write_dataset(data: &Dataset, dir: &Path) -> Result<(), FileError> {
         .map_err(|e| invalid(&hp, 0, None, e.to_string()))?;
     write_atomically(&hp, |w: &mut dyn Write| writeln!(w, "{json}"))?;
     for (s, rows) in data.header.sensors.iter().zip(&data.streams) {
-        write_csv(&stream_path(dir, s), s.kind.columns(data.header.three_d), rows)?;
+        write_csv(
+            &stream_path(dir, s),
+            s.kind.columns(data.header.three_d),
+            rows,
+        )?;
     }
     if let Some(truth) = &data.ground_truth {
         let rows: Vec<Row> = truth
             .iter()
             .map(|t| Row {
                 poses: vec![t.pose],
-                values: std::iter::once(t.t).chain(t.values.iter().copied()).collect(),
+                values: std::iter::once(t.t)
+                    .chain(t.values.iter().copied())
+                    .collect(),
                 line: 0,
             })
             .collect();

@@ -3,6 +3,7 @@
 //! "Self-calibrating SLAM", eqs. 8-1 to 8-4.
 
 pub mod dataset;
+pub mod real;
 pub mod sensors;
 pub mod simulate;
 pub mod solve;

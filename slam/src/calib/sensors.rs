@@ -16,6 +16,7 @@
 //! | [`Gyroscope`] | x_t, x_{t+1}, b, s | Log(Exp(ω Δτ)⁻¹ ∘ R_t⁻¹ ∘ R_{t+1}) | 3 |
 //! | [`Accelerometer`] | x_{t−1}, x_t, x_{t+1}, b | R_tᵀ(a − g) + b − f_m | 3 |
 //! | [`AbsolutePosition<G>`] | x_t, t_ℓ | p_t + R_t t_ℓ − z | 2 / 3 |
+//! | [`LandmarkRangeBearing`] | x_t | (‖p‖ − ρ, wrap(∠p − β)), p = x_t⁻¹ · l | 2 |
 //! | [`ScaleBias<F>`] | F's keys, (c₁, c₂) | c₁ h(x) + c₂ − z | F's |
 //!
 //! Poses are body-to-world, x = (R, p): p_world = R p_body + p. Tangent vectors follow
@@ -416,6 +417,71 @@ impl Residual<9, 3> for AbsolutePosition<Se3> {
     type Vars = (Se3, SVector<f64, 3>);
     fn residual<T: Real>(&self, (x, lever): (Se3<T>, SVector<T, 3>)) -> SVector<T, 3> {
         x.act(&lever) - self.measured.map(lit::<T>)
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Range and bearing to a known landmark
+
+/// Range and bearing to a landmark whose position is known (surveyed, or from a motion-capture
+/// system), measured from the robot's body frame; no calibration.
+///
+/// With p = x_t⁻¹ · l the landmark in the body frame,
+///
+/// e = (‖p‖ − ρ, wrap(atan2(p_y, p_x) − β)) ∈ R² [m, rad],
+///
+/// with ρ the measured range and β the measured bearing (from the body x axis,
+/// counter-clockwise). The angle difference is taken as atan2 of the cross and dot products of
+/// the predicted and measured directions, which wraps it to (−π, π] without a branch (as
+/// `sextant_factors::Bearing` does).
+///
+/// Variables: x_t ∈ SE(2), the robot pose, body to world (m, rad). The landmark is a constant
+/// of the factor, not a variable: a landmark whose position is to be estimated needs
+/// `sextant_factors::Range` and `Bearing` instead.
+#[derive(Clone, Debug)]
+pub struct LandmarkRangeBearing {
+    landmark: Vector2<f64>,
+    range: f64,
+    /// The measured bearing as a unit vector (cos β, sin β).
+    direction: Vector2<f64>,
+}
+
+impl LandmarkRangeBearing {
+    /// The landmark's position `landmark` [m, world frame], the measured `range` [m] and
+    /// `bearing` [rad].
+    pub fn new(landmark: Vector2<f64>, range: f64, bearing: f64) -> Self {
+        Self {
+            landmark,
+            range,
+            direction: Vector2::new(bearing.cos(), bearing.sin()),
+        }
+    }
+
+    /// The landmark's position [m].
+    pub fn landmark(&self) -> &Vector2<f64> {
+        &self.landmark
+    }
+
+    /// The measured range [m].
+    pub fn range(&self) -> f64 {
+        self.range
+    }
+
+    /// The measured bearing [rad], in (−π, π].
+    pub fn bearing(&self) -> f64 {
+        self.direction.y.atan2(self.direction.x)
+    }
+}
+
+impl Residual<3, 2> for LandmarkRangeBearing {
+    type Vars = (Se2,);
+    fn residual<T: Real>(&self, (x,): (Se2<T>,)) -> SVector<T, 2> {
+        let p = x.inverse().act(&self.landmark.map(lit::<T>));
+        let z = self.direction.map(lit::<T>);
+        SVector::from([
+            p.norm() - lit::<T>(self.range),
+            (z.x * p.y - z.y * p.x).atan2(z.x * p.x + z.y * p.y),
+        ])
     }
 }
 

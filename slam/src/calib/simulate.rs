@@ -212,6 +212,27 @@ fn calibration(opts: &SimOptions, names: &[&str]) -> BTreeMap<String, f64> {
         .collect()
 }
 
+/// A sensor with the nominal calibration as initial guesses, nominal σ = `sigma` times the
+/// noise scale and Σ_min a quarter of it (σ_min = σ/2).
+fn sensor(
+    opts: &SimOptions,
+    name: &str,
+    kind: SensorKind,
+    sigma: &[f64],
+    three_d: bool,
+) -> SensorSpec {
+    let k = opts.noise_scale.max(1e-3);
+    SensorSpec {
+        name: name.into(),
+        kind,
+        sigma: sigma.iter().map(|s| s * k).collect(),
+        min_sigma: sigma.iter().map(|s| 0.5 * s * k).collect(),
+        calibration: calibration(opts, kind.parameters(three_d)),
+        calibration_of: None,
+        random_walk: None,
+    }
+}
+
 fn true_calibration(opts: &SimOptions) -> BTreeMap<String, f64> {
     let t = Truth { opts };
     opts.scenario
@@ -278,17 +299,22 @@ fn diff_drive(opts: &SimOptions) -> Result<Dataset, SlamError> {
             truth.at("extrinsic_theta", t),
         )
     };
-    let relative = |i: usize, j: usize, rng: &mut StdRng, sigma: [f64; 3]| -> Result<Vec<f64>, SlamError> {
-        let l = extrinsic(i as f64 * dt);
-        let z = l.inverse().compose(&x[i].inverse()).compose(&x[j]).compose(&l);
-        let n = z.compose(&Se2::new(
-            normal(sigma[0] * k)?.sample(rng),
-            normal(sigma[1] * k)?.sample(rng),
-            normal(sigma[2] * k)?.sample(rng),
-        ));
-        let [a, b, c] = n.to_xyt();
-        Ok(vec![a, b, c])
-    };
+    let relative =
+        |i: usize, j: usize, rng: &mut StdRng, sigma: [f64; 3]| -> Result<Vec<f64>, SlamError> {
+            let l = extrinsic(i as f64 * dt);
+            let z = l
+                .inverse()
+                .compose(&x[i].inverse())
+                .compose(&x[j])
+                .compose(&l);
+            let n = z.compose(&Se2::new(
+                normal(sigma[0] * k)?.sample(rng),
+                normal(sigma[1] * k)?.sample(rng),
+                normal(sigma[2] * k)?.sample(rng),
+            ));
+            let [a, b, c] = n.to_xyt();
+            Ok(vec![a, b, c])
+        };
     let mut scan = Vec::new();
     for i in (0..poses - SCAN_EVERY).step_by(SCAN_EVERY) {
         scan.push(Row {
@@ -321,7 +347,8 @@ fn diff_drive(opts: &SimOptions) -> Result<Dataset, SlamError> {
     while outliers.len() < opts.false_loop_closures {
         let i = rng.random_range(0..poses);
         let j = rng.random_range(0..poses);
-        if i.abs_diff(j) < 2 * SCAN_EVERY || (x[i].translation() - x[j].translation()).norm() < 3.0 {
+        if i.abs_diff(j) < 2 * SCAN_EVERY || (x[i].translation() - x[j].translation()).norm() < 3.0
+        {
             continue;
         }
         outliers.push(loops.len());
@@ -342,31 +369,20 @@ fn diff_drive(opts: &SimOptions) -> Result<Dataset, SlamError> {
     });
     let mut sensors = vec![
         SensorSpec {
-            name: "wheels".into(),
-            kind: SensorKind::WheelEncoders,
-            sigma: wheel_sigma.iter().map(|s| s * k.max(1e-3)).collect(),
-            min_sigma: wheel_sigma.iter().map(|s| 0.5 * s * k.max(1e-3)).collect(),
-            calibration: calibration(opts, SensorKind::WheelEncoders.parameters(false)),
-            calibration_of: None,
             random_walk: walk,
+            ..sensor(
+                opts,
+                "wheels",
+                SensorKind::WheelEncoders,
+                &wheel_sigma,
+                false,
+            )
         },
+        sensor(opts, "scan", SensorKind::ScanOdometry, &SCAN_SIGMA, false),
         SensorSpec {
-            name: "scan".into(),
-            kind: SensorKind::ScanOdometry,
-            sigma: SCAN_SIGMA.iter().map(|s| s * k.max(1e-3)).collect(),
-            min_sigma: SCAN_SIGMA.iter().map(|s| 0.5 * s * k.max(1e-3)).collect(),
-            calibration: calibration(opts, SensorKind::ScanOdometry.parameters(false)),
-            calibration_of: None,
-            random_walk: None,
-        },
-        SensorSpec {
-            name: "loops".into(),
-            kind: SensorKind::ScanOdometry,
-            sigma: LOOP_SIGMA.iter().map(|s| s * k.max(1e-3)).collect(),
-            min_sigma: LOOP_SIGMA.iter().map(|s| 0.5 * s * k.max(1e-3)).collect(),
             calibration: BTreeMap::new(),
             calibration_of: Some("scan".into()),
-            random_walk: None,
+            ..sensor(opts, "loops", SensorKind::ScanOdometry, &LOOP_SIGMA, false)
         },
     ];
     let mut streams = vec![wheels, scan, loops];
@@ -385,15 +401,13 @@ fn diff_drive(opts: &SimOptions) -> Result<Dataset, SlamError> {
                 }
             })
             .collect();
-        sensors.push(SensorSpec {
-            name: "gnss".into(),
-            kind: SensorKind::AbsolutePosition,
-            sigma: vec![GNSS_SIGMA * k.max(1e-3); 2],
-            min_sigma: vec![0.5 * GNSS_SIGMA * k.max(1e-3); 2],
-            calibration: calibration(opts, SensorKind::AbsolutePosition.parameters(false)),
-            calibration_of: None,
-            random_walk: None,
-        });
+        sensors.push(sensor(
+            opts,
+            "gnss",
+            SensorKind::AbsolutePosition,
+            &[GNSS_SIGMA; 2],
+            false,
+        ));
         streams.push(rows);
     }
     let ground_truth = x
@@ -440,13 +454,29 @@ fn imu_3d(opts: &SimOptions) -> Result<Dataset, SlamError> {
         let p = Vector3::new(5.0 * (w * t).cos(), 5.0 * (w * t).sin(), 0.2 * t);
         let yaw = w * t + PI / 2.0;
         let rot = Se3::exp(&Vector6::new(0.0, 0.0, 0.0, 0.0, 0.0, yaw))
-            .compose(&Se3::exp(&Vector6::new(0.0, 0.0, 0.0, 0.0, 0.2 * (0.7 * t).sin(), 0.0)))
-            .compose(&Se3::exp(&Vector6::new(0.0, 0.0, 0.0, 0.2 * (0.5 * t).sin(), 0.0, 0.0)));
+            .compose(&Se3::exp(&Vector6::new(
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.2 * (0.7 * t).sin(),
+                0.0,
+            )))
+            .compose(&Se3::exp(&Vector6::new(
+                0.0,
+                0.0,
+                0.0,
+                0.2 * (0.5 * t).sin(),
+                0.0,
+                0.0,
+            )));
         Se3::from_parts(*rot.rotation(), p)
     };
     // The world frame is the first pose's: x₀ is a pure yaw, so gravity stays along −z.
     let origin = pose_at(0.0).inverse();
-    let x: Vec<Se3> = (0..poses).map(|i| origin.compose(&pose_at(i as f64 * dt))).collect();
+    let x: Vec<Se3> = (0..poses)
+        .map(|i| origin.compose(&pose_at(i as f64 * dt)))
+        .collect();
     let (gyro_n, acc_n, gnss_n) = (normal(0.002 * k)?, normal(0.02 * k)?, normal(0.02 * k)?);
     let vec3 = |prefix: &str, t: f64| {
         Vector3::new(
@@ -471,7 +501,8 @@ fn imu_3d(opts: &SimOptions) -> Result<Dataset, SlamError> {
     let mut accel = Vec::new();
     for i in 1..poses - 1 {
         let t = i as f64 * dt;
-        let a = (x[i + 1].translation() - 2.0 * x[i].translation() + x[i - 1].translation()) / (dt * dt);
+        let a = (x[i + 1].translation() - 2.0 * x[i].translation() + x[i - 1].translation())
+            / (dt * dt);
         let f = x[i].rotation().inverse().act(&(a - gravity)) + vec3("accel_bias", t);
         accel.push(Row {
             poses: vec![i],
@@ -489,15 +520,6 @@ fn imu_3d(opts: &SimOptions) -> Result<Dataset, SlamError> {
             line: 0,
         });
     }
-    let spec = |name: &str, kind: SensorKind, sigma: f64| SensorSpec {
-        name: name.into(),
-        kind,
-        sigma: vec![sigma * k.max(1e-3); 3],
-        min_sigma: vec![0.5 * sigma * k.max(1e-3); 3],
-        calibration: calibration(opts, kind.parameters(true)),
-        calibration_of: None,
-        random_walk: None,
-    };
     let ground_truth = x
         .iter()
         .enumerate()
@@ -515,9 +537,9 @@ fn imu_3d(opts: &SimOptions) -> Result<Dataset, SlamError> {
             dt,
             poses,
             sensors: vec![
-                spec("gyro", SensorKind::Gyroscope, 0.002 * dt),
-                spec("accel", SensorKind::Accelerometer, 0.02),
-                spec("gnss", SensorKind::AbsolutePosition, 0.02),
+                sensor(opts, "gyro", SensorKind::Gyroscope, &[0.002 * dt; 3], true),
+                sensor(opts, "accel", SensorKind::Accelerometer, &[0.02; 3], true),
+                sensor(opts, "gnss", SensorKind::AbsolutePosition, &[0.02; 3], true),
             ],
             true_calibration: true_calibration(opts),
             true_drift: opts.drift.clone(),

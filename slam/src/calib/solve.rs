@@ -29,8 +29,8 @@ use sextant_robust::{Dce, Dcs, SwitchFunction, Switchable, covariance, covarianc
 
 use super::dataset::{Dataset, Row, SensorKind, SensorSpec};
 use super::sensors::{
-    AbsolutePosition, Accelerometer, Gyroscope, ScanOdometry, WheelOdometry, random_walk,
-    wheel_twist,
+    AbsolutePosition, Accelerometer, Gyroscope, LandmarkRangeBearing, Odometer, ScanOdometry,
+    WheelOdometry, random_walk, wheel_twist,
 };
 use crate::SlamError;
 use crate::io::se2_to_se3;
@@ -76,7 +76,9 @@ impl std::str::FromStr for Formulation {
             "calib" => Ok(Self::Calib),
             "cov" => Ok(Self::Cov),
             "full" => Ok(Self::Full),
-            _ => Err(format!("unknown formulation `{s}` (plain, calib, cov, full)")),
+            _ => Err(format!(
+                "unknown formulation `{s}` (plain, calib, cov, full)"
+            )),
         }
     }
 }
@@ -183,6 +185,9 @@ pub fn prior_sigma(name: &str, initial: f64) -> f64 {
         n if n.starts_with("gyro_bias") => 0.1,
         "gyro_scale" => 0.1,
         n if n.starts_with("accel_bias") => 1.0,
+        // The scale like the wheel radii (half its guess), the bias like a gyroscope's.
+        "velocity_scale" => 0.5 * initial.abs().max(0.01),
+        "yaw_rate_bias" => 0.1,
         _ => 1.0,
     }
 }
@@ -214,7 +219,11 @@ impl Layout {
             None => 0,
         }
     }
+    /// The calibration keys of `sensor` at time `t`; none for a sensor without parameters.
     fn keys(&self, sensor: usize, t: f64) -> Vec<Key> {
+        if self.blocks[sensor].is_empty() {
+            return Vec::new();
+        }
         self.blocks[sensor][self.segment_of(sensor, t)]
             .iter()
             .map(|b| b.key)
@@ -237,7 +246,11 @@ fn value(spec: &SensorSpec, name: &str, overrides: &BTreeMap<String, f64>) -> f6
         .unwrap_or_else(|| spec.initial(name))
 }
 
-fn vector<const N: usize>(spec: &SensorSpec, names: &[&str], o: &BTreeMap<String, f64>) -> SVector<f64, N> {
+fn vector<const N: usize>(
+    spec: &SensorSpec,
+    names: &[&str],
+    o: &BTreeMap<String, f64>,
+) -> SVector<f64, N> {
     SVector::from_iterator(names.iter().map(|n| value(spec, n, o)))
 }
 
@@ -253,12 +266,14 @@ fn add_calibration(
     let mut segment = Vec::new();
     let o = &opts.override_calibration;
     for (si, spec) in h.sensors.iter().enumerate() {
-        if spec.calibration_of.is_some() {
+        let params = spec.kind.parameters(h.three_d);
+        // A borrowed calibration lives in its owner's blocks; a sensor without parameters
+        // (known landmarks) has no variable and so no prior either.
+        if spec.calibration_of.is_some() || params.is_empty() {
             blocks.push(Vec::new());
             segment.push(None);
             continue;
         }
-        let params = spec.kind.parameters(h.three_d);
         let len = spec.random_walk.map(|w| w.segment);
         let segments = len.map_or(1, |l| ((duration / l).ceil() as usize).max(1));
         let mut per_segment = Vec::new();
@@ -270,27 +285,59 @@ fn add_calibration(
             match spec.kind {
                 SensorKind::WheelEncoders | SensorKind::Accelerometer => {
                     problem.add_variable(key, vector::<3>(spec, params, o));
-                    b.push(Block { key, sensor: si, names: own(params), t });
+                    b.push(Block {
+                        key,
+                        sensor: si,
+                        names: own(params),
+                        t,
+                    });
                 }
                 SensorKind::ScanOdometry => {
                     let v = vector::<3>(spec, params, o);
                     problem.add_variable(key, Se2::new(v[0], v[1], v[2]));
-                    b.push(Block { key, sensor: si, names: own(params), t });
+                    b.push(Block {
+                        key,
+                        sensor: si,
+                        names: own(params),
+                        t,
+                    });
                 }
                 SensorKind::AbsolutePosition if h.three_d => {
                     problem.add_variable(key, vector::<3>(spec, params, o));
-                    b.push(Block { key, sensor: si, names: own(params), t });
+                    b.push(Block {
+                        key,
+                        sensor: si,
+                        names: own(params),
+                        t,
+                    });
                 }
-                SensorKind::AbsolutePosition => {
+                SensorKind::AbsolutePosition | SensorKind::Odometer => {
                     problem.add_variable(key, vector::<2>(spec, params, o));
-                    b.push(Block { key, sensor: si, names: own(params), t });
+                    b.push(Block {
+                        key,
+                        sensor: si,
+                        names: own(params),
+                        t,
+                    });
                 }
+                // No parameters: skipped above.
+                SensorKind::LandmarkRangeBearing => {}
                 SensorKind::Gyroscope => {
                     problem.add_variable(key, vector::<3>(spec, &params[..3], o));
-                    b.push(Block { key, sensor: si, names: own(&params[..3]), t });
+                    b.push(Block {
+                        key,
+                        sensor: si,
+                        names: own(&params[..3]),
+                        t,
+                    });
                     let scale = Key::new('q', id);
                     problem.add_variable(scale, vector::<1>(spec, &params[3..], o));
-                    b.push(Block { key: scale, sensor: si, names: own(&params[3..]), t });
+                    b.push(Block {
+                        key: scale,
+                        sensor: si,
+                        names: own(&params[3..]),
+                        t,
+                    });
                 }
             }
             per_segment.push(b);
@@ -317,7 +364,14 @@ fn add_calibration(
                         .ok_or_else(|| SlamError::Graph {
                             message: "calibration segments differ".into(),
                         })?;
-                    add_walk(problem, prev, b.key, b.names.len(), spec.kind, w.sigma * w.segment.sqrt())?;
+                    add_walk(
+                        problem,
+                        prev,
+                        b.key,
+                        b.names.len(),
+                        spec.kind,
+                        w.sigma * w.segment.sqrt(),
+                    )?;
                 }
             }
         }
@@ -344,12 +398,31 @@ fn add_prior(
     let noise = NoiseModel::from_sigmas(&sigmas)?;
     let v = problem.values().get_dyn(b.key)?.clone_box();
     let id = match (spec.kind, b.names.len(), three_d) {
-        (SensorKind::ScanOdometry, _, _) => {
-            problem.add_factor(Prior::new(b.key, *sextant_core::downcast::<Se2>(b.key, v.as_ref())?), noise)
-        }
-        (_, 1, _) => problem.add_factor(Prior::new(b.key, *sextant_core::downcast::<SVector<f64, 1>>(b.key, v.as_ref())?), noise),
-        (_, 2, _) => problem.add_factor(Prior::new(b.key, *sextant_core::downcast::<SVector<f64, 2>>(b.key, v.as_ref())?), noise),
-        _ => problem.add_factor(Prior::new(b.key, *sextant_core::downcast::<SVector<f64, 3>>(b.key, v.as_ref())?), noise),
+        (SensorKind::ScanOdometry, _, _) => problem.add_factor(
+            Prior::new(b.key, *sextant_core::downcast::<Se2>(b.key, v.as_ref())?),
+            noise,
+        ),
+        (_, 1, _) => problem.add_factor(
+            Prior::new(
+                b.key,
+                *sextant_core::downcast::<SVector<f64, 1>>(b.key, v.as_ref())?,
+            ),
+            noise,
+        ),
+        (_, 2, _) => problem.add_factor(
+            Prior::new(
+                b.key,
+                *sextant_core::downcast::<SVector<f64, 2>>(b.key, v.as_ref())?,
+            ),
+            noise,
+        ),
+        _ => problem.add_factor(
+            Prior::new(
+                b.key,
+                *sextant_core::downcast::<SVector<f64, 3>>(b.key, v.as_ref())?,
+            ),
+            noise,
+        ),
     }?;
     let _: FactorId = id;
     Ok(())
@@ -365,7 +438,11 @@ fn add_walk(
 ) -> Result<(), SlamError> {
     match (kind, dim) {
         (SensorKind::ScanOdometry, _) => {
-            let between = sextant_factors::Between::<Se2, sextant_factors::LogChart>::new(from, to, Se2::identity());
+            let between = sextant_factors::Between::<Se2, sextant_factors::LogChart>::new(
+                from,
+                to,
+                Se2::identity(),
+            );
             problem.add_factor(between, NoiseModel::isotropic(3, sigma)?)?;
         }
         (_, 1) => {
@@ -385,7 +462,12 @@ fn add_walk(
 }
 
 /// The factor of row `row` of sensor `si`.
-fn row_factor(data: &Dataset, si: usize, row: &Row, layout: &Layout) -> Result<Box<dyn Factor>, SlamError> {
+fn row_factor(
+    data: &Dataset,
+    si: usize,
+    row: &Row,
+    layout: &Layout,
+) -> Result<Box<dyn Factor>, SlamError> {
     let h = &data.header;
     let spec = &h.sensors[si];
     let t = row.poses[0] as f64 * h.dt;
@@ -395,7 +477,10 @@ fn row_factor(data: &Dataset, si: usize, row: &Row, layout: &Layout) -> Result<B
     Ok(match spec.kind {
         SensorKind::WheelEncoders => {
             let next = pose_key(row.poses[0] + 1);
-            Box::new(AutoDiff::new([x(0), next, calib[0]], WheelOdometry::new(v[0], v[1])))
+            Box::new(AutoDiff::new(
+                [x(0), next, calib[0]],
+                WheelOdometry::new(v[0], v[1]),
+            ))
         }
         SensorKind::ScanOdometry => Box::new(AutoDiff::new(
             [x(0), x(1), calib[0]],
@@ -423,6 +508,17 @@ fn row_factor(data: &Dataset, si: usize, row: &Row, layout: &Layout) -> Result<B
                 Accelerometer::new(Vector3::new(v[0], v[1], v[2]), h.dt),
             ))
         }
+        SensorKind::Odometer => {
+            let next = pose_key(row.poses[0] + 1);
+            Box::new(AutoDiff::new(
+                [x(0), next, calib[0]],
+                Odometer::<Se2>::new(Vector2::new(v[0], 0.0), v[1], h.dt),
+            ))
+        }
+        SensorKind::LandmarkRangeBearing => Box::new(AutoDiff::new(
+            [x(0)],
+            LandmarkRangeBearing::new(Vector2::new(v[0], v[1]), v[2], v[3]),
+        )),
     })
 }
 
@@ -432,7 +528,10 @@ fn check_rows(data: &Dataset) -> Result<(), SlamError> {
     for (spec, rows) in h.sensors.iter().zip(&data.streams) {
         if spec.kind == SensorKind::ScanOdometry && h.three_d {
             return Err(SlamError::Graph {
-                message: format!("sensor {}: scan odometry is 2D only in this format", spec.name),
+                message: format!(
+                    "sensor {}: scan odometry is 2D only in this format",
+                    spec.name
+                ),
             });
         }
         if matches!(spec.kind, SensorKind::Gyroscope | SensorKind::Accelerometer) && !h.three_d {
@@ -440,12 +539,26 @@ fn check_rows(data: &Dataset) -> Result<(), SlamError> {
                 message: format!("sensor {}: {:?} needs a 3D data set", spec.name, spec.kind),
             });
         }
+        if matches!(
+            spec.kind,
+            SensorKind::Odometer | SensorKind::LandmarkRangeBearing
+        ) && h.three_d
+        {
+            return Err(SlamError::Graph {
+                message: format!(
+                    "sensor {}: {:?} is 2D only in this format",
+                    spec.name, spec.kind
+                ),
+            });
+        }
         for r in rows {
             let bad = match spec.kind {
-                SensorKind::WheelEncoders | SensorKind::Gyroscope => r.poses[0] + 1 >= h.poses,
+                SensorKind::WheelEncoders | SensorKind::Gyroscope | SensorKind::Odometer => {
+                    r.poses[0] + 1 >= h.poses
+                }
                 SensorKind::Accelerometer => r.poses[0] == 0 || r.poses[0] + 1 >= h.poses,
                 SensorKind::ScanOdometry => r.poses[0] == r.poses[1],
-                SensorKind::AbsolutePosition => false,
+                SensorKind::AbsolutePosition | SensorKind::LandmarkRangeBearing => false,
             };
             if bad {
                 return Err(SlamError::Graph {
@@ -461,8 +574,8 @@ fn check_rows(data: &Dataset) -> Result<(), SlamError> {
 }
 
 /// Dead reckoning with the initial calibration: the wheels in 2D (the first pose at the
-/// origin), the gyroscope for rotations and the absolute positions, interpolated, for
-/// positions in 3D.
+/// origin), or the odometer when there are no wheel encoders; the gyroscope for rotations and
+/// the absolute positions, interpolated, for positions in 3D.
 fn initial_poses(data: &Dataset, opts: &CalibrateOptions) -> Result<Vec<Se3>, SlamError> {
     let h = &data.header;
     let o = &opts.override_calibration;
@@ -472,15 +585,12 @@ fn initial_poses(data: &Dataset, opts: &CalibrateOptions) -> Result<Vec<Se3>, Sl
             .position(|s| s.kind == kind && s.calibration_of.is_none())
     };
     if !h.three_d {
-        let w = find(SensorKind::WheelEncoders).ok_or_else(|| SlamError::Graph {
-            message: "a 2D data set needs wheel encoders for the initial guess".into(),
-        })?;
-        let spec = &h.sensors[w];
-        let k = vector::<3>(spec, spec.kind.parameters(false), o);
-        let mut steps = vec![None; h.poses - 1];
-        for r in &data.streams[w] {
-            steps[r.poses[0]] = Some(wheel_twist(&k, r.values[0], r.values[1]));
-        }
+        let steps = planar_steps(
+            data,
+            o,
+            find(SensorKind::WheelEncoders),
+            find(SensorKind::Odometer),
+        )?;
         let mut x = vec![Se2::identity()];
         for s in steps {
             let last = x[x.len() - 1];
@@ -507,7 +617,12 @@ fn initial_poses(data: &Dataset, opts: &CalibrateOptions) -> Result<Vec<Se3>, Sl
     if let Some(a) = find(SensorKind::AbsolutePosition) {
         fixes = data.streams[a]
             .iter()
-            .map(|r| (r.poses[0], Vector3::new(r.values[0], r.values[1], r.values[2])))
+            .map(|r| {
+                (
+                    r.poses[0],
+                    Vector3::new(r.values[0], r.values[1], r.values[2]),
+                )
+            })
             .collect();
         fixes.sort_by_key(|f| f.0);
     }
@@ -527,6 +642,43 @@ fn initial_poses(data: &Dataset, opts: &CalibrateOptions) -> Result<Vec<Se3>, Sl
         .collect())
 }
 
+/// The twist of each step from pose i to i + 1 under the initial calibration, from the wheel
+/// encoders `wheels` or else the odometer `odometer` (sensor indices); `None` for a step
+/// neither covers.
+fn planar_steps(
+    data: &Dataset,
+    o: &BTreeMap<String, f64>,
+    wheels: Option<usize>,
+    odometer: Option<usize>,
+) -> Result<Vec<Option<Vector3<f64>>>, SlamError> {
+    let h = &data.header;
+    let mut steps = vec![None; h.poses - 1];
+    if let Some(w) = wheels {
+        let spec = &h.sensors[w];
+        let k = vector::<3>(spec, spec.kind.parameters(false), o);
+        for r in &data.streams[w] {
+            steps[r.poses[0]] = Some(wheel_twist(&k, r.values[0], r.values[1]));
+        }
+    } else if let Some(m) = odometer {
+        let spec = &h.sensors[m];
+        // The twist Odometer<Se2> integrates: (s v Δτ, 0, (ω − b) Δτ).
+        let c = vector::<2>(spec, spec.kind.parameters(false), o);
+        for r in &data.streams[m] {
+            steps[r.poses[0]] = Some(Vector3::new(
+                c[0] * r.values[0] * h.dt,
+                0.0,
+                (r.values[1] - c[1]) * h.dt,
+            ));
+        }
+    } else {
+        return Err(SlamError::Graph {
+            message: "a 2D data set needs wheel encoders or an odometer for the initial guess"
+                .into(),
+        });
+    }
+    Ok(steps)
+}
+
 /// A built problem and what is needed to report on it.
 struct Built {
     problem: Problem,
@@ -537,10 +689,12 @@ struct Built {
 
 /// Builds and solves `data` in the formulation `opts` asks for.
 ///
-/// When the data set has loop closures, the odometry-like sensors are solved first without
-/// them and their solution starts the full problem: from dead reckoning with a wrong
-/// calibration, loop closures alone are best met by shrinking the whole map (wheel radii
-/// towards zero), a local minimum the odometry-only problem does not have.
+/// When the data set has loop closures or covariances are estimated, the odometry-like
+/// sensors are solved first, without loop closures and with the nominal σ, and their
+/// solution starts the problem asked for: from dead reckoning with a wrong calibration, loop
+/// closures alone are best met by shrinking the whole map (wheel radii towards zero), and
+/// covariance variables by declaring the miscalibrated sensor noisy, two local minima the
+/// first stage does not have.
 pub fn calibrate(data: &Dataset, opts: &CalibrateOptions) -> Result<Calibrated, SlamError> {
     check_rows(data)?;
     let mut lm = LevenbergMarquardt::new(Options {
@@ -555,12 +709,25 @@ pub fn calibrate(data: &Dataset, opts: &CalibrateOptions) -> Result<Calibrated, 
         .any(|(s, rows)| s.calibration_of.is_some() && !rows.is_empty());
     let mut built = build(data, opts, true)?;
     let mut iterations = Vec::new();
-    if has_loops {
-        let mut first = build(data, opts, false)?;
+    if has_loops || opts.formulation.estimates_covariances() {
+        // Covariance variables would absorb a wrong calibration as noise before the
+        // calibration moves: the first stage keeps the nominal σ.
+        let first_opts = CalibrateOptions {
+            formulation: if opts.formulation.calibrates() {
+                Formulation::Calib
+            } else {
+                Formulation::Plain
+            },
+            ..opts.clone()
+        };
+        let mut first = build(data, &first_opts, false)?;
         let summary = lm.optimize(&mut first.problem)?;
         iterations = summary.iterations;
         for (key, var) in first.problem.values().iter() {
-            built.problem.values_mut().insert_boxed(key, var.clone_box());
+            built
+                .problem
+                .values_mut()
+                .insert_boxed(key, var.clone_box());
         }
     }
     let mut summary = lm.optimize(&mut built.problem)?;
@@ -599,11 +766,27 @@ fn build(data: &Dataset, opts: &CalibrateOptions, with_loops: bool) -> Result<Bu
         if is_loop && !with_loops {
             continue;
         }
-        let treatment = if is_loop { opts.loops } else { LoopTreatment::AsFormulation };
+        let treatment = if is_loop {
+            opts.loops
+        } else {
+            LoopTreatment::AsFormulation
+        };
         let shared = Key::new('c', si as u64);
-        let per_sensor = opts.formulation.estimates_covariances() && treatment == LoopTreatment::AsFormulation;
+        let per_sensor =
+            opts.formulation.estimates_covariances() && treatment == LoopTreatment::AsFormulation;
         if per_sensor && !rows.is_empty() {
-            problem.add_variable(shared, covariance_variable(spec.sigma.len()));
+            // Start at the nominal covariance, c = (σ/σ_min)² = exp(v²), which the first
+            // stage's solution was weighted with, rather than at Σ_min.
+            let start = DVector::from_iterator(
+                spec.sigma.len(),
+                spec.sigma.iter().zip(&spec.min_sigma).map(|(s, m)| {
+                    (2.0 * (s / m).ln())
+                        .max(0.0)
+                        .sqrt()
+                        .max(sextant_robust::covariance::INITIAL_V)
+                }),
+            );
+            problem.add_variable(shared, start);
             covs.push((si, shared, minimum.clone()));
         }
         for (ri, row) in rows.iter().enumerate() {
@@ -630,12 +813,17 @@ fn build(data: &Dataset, opts: &CalibrateOptions, with_loops: bool) -> Result<Bu
                     problem.add_variable(key, function.variable(1.0));
                     let (prior, n) = function.prior(key, 1.0, 1.0)?;
                     problem.add_factor(prior, n)?;
-                    let id = problem.add_entry(Box::new(Switchable::new(f, key, function)), nominal.clone(), None)?;
+                    let id = problem.add_entry(
+                        Box::new(Switchable::new(f, key, function)),
+                        nominal.clone(),
+                        None,
+                    )?;
                     loop_ids.push((ri, id, Some(key)));
                     id
                 }
                 LoopTreatment::Dcs => {
-                    let id = problem.add_entry(f, nominal.clone(), Some(Arc::new(Dcs { phi: 1.0 })))?;
+                    let id =
+                        problem.add_entry(f, nominal.clone(), Some(Arc::new(Dcs { phi: 1.0 })))?;
                     loop_ids.push((ri, id, None));
                     id
                 }
@@ -680,7 +868,8 @@ fn report(
                     let std = cov.as_ref().map(|c| c[(i, i)].max(0.0).sqrt());
                     // The extrinsic's tangent is in its own frame, close enough to (x, y, θ)
                     // for a standard deviation.
-                    let prior_std = prior_sigma(name, value(spec, name, &opts.override_calibration));
+                    let prior_std =
+                        prior_sigma(name, value(spec, name, &opts.override_calibration));
                     parameters.push(ParameterEstimate {
                         name: name.clone(),
                         sensor: spec.name.clone(),
@@ -725,7 +914,11 @@ fn report(
                 .map(|t| truth_pose(&t.values))
                 .collect::<Result<_, _>>()?;
             let est: Vec<Se3> = gt.iter().map(|t| poses[t.pose].1).collect();
-            let align = if h.three_d { Alignment::Se3 } else { Alignment::Se2 };
+            let align = if h.three_d {
+                Alignment::Se3
+            } else {
+                Alignment::Se2
+            };
             let e = evaluate(&est, &truth, align)?;
             (Some(e.ate.rmse), Some(e.rpe_translation.rmse))
         }
@@ -735,7 +928,7 @@ fn report(
     let mut rejected_loops = Vec::new();
     for &(ri, id, key) in loop_ids {
         let scale = match (opts.loops, key) {
-            (LoopTreatment::Switchable, Some(k)) => values.get::<sextant_robust::Bounded>(k)?.first(),
+            (LoopTreatment::Switchable, Some(k)) => values.get::<nalgebra::Vector1<f64>>(k)?.x,
             (LoopTreatment::CovariancePerLoop, Some(k)) => {
                 covariance::scale(values.get::<DVector<f64>>(k)?.as_slice())
             }
@@ -762,10 +955,13 @@ fn report(
 pub fn truth_pose(v: &[f64]) -> Result<Se3, SlamError> {
     match v {
         [x, y, t] => Ok(se2_to_se3(&Se2::new(*x, *y, *t))),
-        [x, y, z, qx, qy, qz, qw] => Se3::try_from_translation_quaternion([*x, *y, *z], [*qx, *qy, *qz, *qw])
-            .ok_or_else(|| SlamError::Graph {
-                message: format!("ground truth: {v:?} is not a pose (zero quaternion)"),
-            }),
+        [x, y, z, qx, qy, qz, qw] => {
+            Se3::try_from_translation_quaternion([*x, *y, *z], [*qx, *qy, *qz, *qw]).ok_or_else(
+                || SlamError::Graph {
+                    message: format!("ground truth: {v:?} is not a pose (zero quaternion)"),
+                },
+            )
+        }
         _ => Err(SlamError::Graph {
             message: format!("ground truth: {} values are no pose", v.len()),
         }),

@@ -106,7 +106,9 @@ use std::path::Path;
 pub use error::{FileError, FileErrorKind, Warning};
 pub use read::QUATERNION_WARN_TOLERANCE;
 pub(crate) use read::{as_text, lines};
-pub use trajectory::{read_poses_xyt, read_trajectory, se2_to_se3, trajectory, write_kitti, write_tum};
+pub use trajectory::{
+    read_poses_xyt, read_trajectory, se2_to_se3, trajectory, write_kitti, write_tum,
+};
 
 use crate::graph::PoseGraph;
 
