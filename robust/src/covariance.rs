@@ -231,6 +231,158 @@ impl<F: Factor> Factor for Dce<F> {
     }
 }
 
+/// The whitened Cholesky factor K of a full covariance variable `p` of a residual of
+/// dimension `n`: C = R⁻¹ K Kᵀ R⁻ᵀ, K lower-triangular with Kᵢᵢ = exp(vᵢ²/2) (vᵢ = p[i]) and
+/// the entries below the diagonal p[n..] row by row.
+pub fn full_factor(p: &[f64], n: usize) -> DMatrix<f64> {
+    let mut k = DMatrix::zeros(n, n);
+    let mut next = n;
+    for i in 0..n {
+        k[(i, i)] = (0.5 * p[i] * p[i]).exp();
+        for j in 0..i {
+            k[(i, j)] = p[next];
+            next += 1;
+        }
+    }
+    k
+}
+
+/// A new full covariance variable for a residual of dimension `dim`: n(n+1)/2 numbers, the
+/// diagonal's vᵢ = v₀ (K = I to 10⁻⁴) and zero correlations.
+pub fn full_covariance_variable(dim: usize) -> DVector<f64> {
+    let mut p = DVector::zeros(dim * (dim + 1) / 2);
+    p.rows_mut(0, dim).fill(INITIAL_V);
+    p
+}
+
+/// The covariance C = R⁻¹ K Kᵀ R⁻ᵀ a full covariance variable `p` stands for.
+pub fn full_covariance(p: &[f64], minimum: &NoiseModel) -> DMatrix<f64> {
+    let n = minimum.dim();
+    let r_inv = minimum
+        .sqrt_information()
+        .try_inverse()
+        .unwrap_or_else(|| DMatrix::zeros(n, n));
+    let k = r_inv * full_factor(p, n);
+    &k * k.transpose()
+}
+
+/// Dynamic covariance estimation with a full covariance, through its Cholesky factor: in
+/// whitened coordinates u = R e, C̃ = K Kᵀ with K lower-triangular, Kᵢᵢ = exp(vᵢ²/2) (see
+/// [`full_factor`]). The cost uᵀC̃⁻¹u + ln det C̃ is the sum of squares of the data residual
+/// K⁻¹u and the regulariser v (ln det C̃ = 2 Σ ln Kᵢᵢ = Σ vᵢ²), so it is a valid least-squares
+/// term as in the diagonal case. C is positive definite by construction and its determinant
+/// is bounded below by Σ_min's (det C̃ ≥ 1); unlike the diagonal form, the full form bounds the
+/// determinant, not every direction, since correlations can trade one variance for another.
+#[derive(Clone, Debug)]
+pub struct FullDce<F> {
+    inner: F,
+    noise: NoiseModel,
+    keys: Vec<Key>,
+}
+
+impl<F: Factor> FullDce<F> {
+    /// `inner` with minimum covariance `minimum` and its full covariance variable at
+    /// `covariance` (create it with [`full_covariance_variable`]).
+    pub fn new(inner: F, minimum: NoiseModel, covariance: Key) -> Result<Self, Error> {
+        check_dim(&inner, &minimum)?;
+        let mut keys = inner.keys().to_vec();
+        keys.push(covariance);
+        Ok(Self {
+            inner,
+            noise: minimum,
+            keys,
+        })
+    }
+
+    /// The noise model to add this factor with.
+    pub fn unit_noise(&self) -> NoiseModel {
+        NoiseModel::unit(2 * self.inner.residual_dim())
+    }
+}
+
+impl<F: Factor> Factor for FullDce<F> {
+    fn keys(&self) -> &[Key] {
+        &self.keys
+    }
+    fn residual_dim(&self) -> usize {
+        2 * self.inner.residual_dim()
+    }
+    fn evaluate(
+        &self,
+        vars: &[&dyn Variable],
+        residual: &mut [f64],
+        jacobian: Option<&mut [f64]>,
+    ) -> Result<(), Error> {
+        let n = vars.len() - 1;
+        let m = self.inner.residual_dim();
+        let key = self.keys[self.keys.len() - 1];
+        let p = downcast::<DVector<f64>>(key, vars[n])?;
+        if p.len() != m * (m + 1) / 2 {
+            return Err(Error::FactorDimension {
+                factor: self.name(),
+                keys: self.keys.clone(),
+                expected: m * (m + 1) / 2,
+                found: p.len(),
+            });
+        }
+        let k = full_factor(p.as_slice(), m);
+        let solve = |b: &mut [f64]| {
+            // Forward substitution K y = b in place (K has a positive diagonal).
+            for i in 0..m {
+                let s: f64 = (0..i).map(|j| k[(i, j)] * b[j]).sum();
+                b[i] = (b[i] - s) / k[(i, i)];
+            }
+        };
+        let (data, regulariser) = residual.split_at_mut(m);
+        let mut inner_j = jacobian
+            .as_ref()
+            .map(|j| vec![0.0; m * (j.len() / (2 * m) - p.len())]);
+        whitened(
+            &self.inner,
+            &self.noise,
+            &vars[..n],
+            data,
+            inner_j.as_deref_mut(),
+        )?;
+        solve(data);
+        regulariser.copy_from_slice(&p.as_slice()[..m]);
+        if let (Some(j), Some(mut ij)) = (jacobian, inner_j) {
+            j.iter_mut().for_each(|x| *x = 0.0);
+            let inner_cols = ij.len() / m;
+            for (out, col) in j.chunks_exact_mut(2 * m).zip(ij.chunks_exact_mut(m)) {
+                solve(col);
+                out[..m].copy_from_slice(col);
+            }
+            // d(K⁻¹u) = −K⁻¹ dK y with y = K⁻¹u: an entry (i, j) of K moves the data residual
+            // along −y_j K⁻¹ eᵢ.
+            let y: Vec<f64> = data.to_vec();
+            let mut entry = |col: usize, i: usize, scale: f64| {
+                let mut e = vec![0.0; m];
+                e[i] = 1.0;
+                solve(&mut e);
+                for (out, e) in j[col * 2 * m..col * 2 * m + m].iter_mut().zip(&e) {
+                    *out = -scale * e;
+                }
+            };
+            let mut next = m;
+            for i in 0..m {
+                entry(inner_cols + i, i, y[i] * p[i] * k[(i, i)]);
+                for &yj in &y[..i] {
+                    entry(inner_cols + next, i, yj);
+                    next += 1;
+                }
+            }
+            for i in 0..m {
+                j[(inner_cols + i) * 2 * m + m + i] = 1.0;
+            }
+        }
+        Ok(())
+    }
+    fn name(&self) -> String {
+        format!("FullDce<{}>", self.inner.name())
+    }
+}
+
 /// The closed form of dynamic covariance estimation (cDCE): the covariance eliminated at its
 /// optimum cᵢ = max(1, uᵢ²) per whitened component (see the [module docs](self)); no extra
 /// variable. Added with [`NoiseModel::unit`] ([`ClosedFormDce::unit_noise`]), since it

@@ -15,8 +15,8 @@ use sextant_core::{
 use sextant_factors::{Between, G2oChart};
 use sextant_manifolds::{LieGroup, Se2, Se3};
 use sextant_robust::{
-    Cauchy, ClosedFormDce, Dce, Dcs, Gnc, GncLoss, GncOptions, Huber, MaxMixture, SwitchFunction,
-    Switchable, covariance_variable,
+    Cauchy, ClosedFormDce, Dce, Dcs, FullDce, Gnc, GncLoss, GncOptions, Huber, MaxMixture,
+    SwitchFunction, Switchable, covariance_variable, full_covariance_variable,
 };
 
 fn x(i: u64) -> Key {
@@ -114,6 +114,32 @@ fn dce_jacobians() {
         ClosedFormDce::new(Between::<Se2, G2oChart>::new(x(0), x(1), z), full_noise3()).unwrap();
     let check = check_jacobians(&g, &v).unwrap();
     assert!(check.passes(1e-6), "{}", check.max_rel_error);
+
+    let full = Key::new('c', 1);
+    let mut p = full_covariance_variable(3);
+    p.copy_from_slice(&[0.4, -0.7, 0.2, 0.3, -0.5, 0.25]);
+    v.insert(full, p);
+    let f = FullDce::new(
+        Between::<Se2, G2oChart>::new(x(0), x(1), z),
+        full_noise3(),
+        full,
+    )
+    .unwrap();
+    let check = check_jacobians(&f, &v).unwrap();
+    assert!(check.passes(1e-6), "full: {}", check.max_rel_error);
+    let cov = sextant_robust::covariance::full_covariance(
+        v.get::<DVector<f64>>(full).unwrap().as_slice(),
+        &full_noise3(),
+    );
+    assert!(
+        cov.clone().cholesky().is_some()
+            && cov.determinant()
+                >= full_noise3()
+                    .information()
+                    .try_inverse()
+                    .unwrap()
+                    .determinant()
+    );
 
     let (mut v, z) = se3_values();
     v.insert(

@@ -64,6 +64,12 @@ enum MotionArg {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum CovarianceArg {
+    Diagonal,
+    Full,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum LoopArg {
     AsFormulation,
     Dce,
@@ -87,6 +93,9 @@ pub struct CalibrateArgs {
     /// At most this many iterations.
     #[arg(long, default_value_t = 200)]
     max_iterations: usize,
+    /// With cov and full: diagonal covariances, or full ones through their Cholesky factors.
+    #[arg(long, value_enum, default_value = "diagonal")]
+    covariance: CovarianceArg,
     /// Print one JSON object with the results on stdout.
     #[arg(long)]
     json: bool,
@@ -153,6 +162,7 @@ pub fn calibrate_command(args: CalibrateArgs) -> Result<(), SlamError> {
             LoopArg::Dcs => LoopTreatment::Dcs,
         },
         max_iterations: args.max_iterations,
+        full_covariance: matches!(args.covariance, CovarianceArg::Full),
         ..Default::default()
     };
     let out = calibrate(&data, &opts)?;

@@ -107,6 +107,8 @@ pub struct CalibrateOptions {
     pub loops: LoopTreatment,
     /// Iteration limit of Levenberg-Marquardt.
     pub max_iterations: usize,
+    /// Estimate full covariances (through their Cholesky factors) instead of diagonal ones.
+    pub full_covariance: bool,
     /// Calibration values to use instead of the header's initial guesses (the oracle).
     pub override_calibration: BTreeMap<String, f64>,
 }
@@ -117,6 +119,7 @@ impl Default for CalibrateOptions {
             formulation: Formulation::Full,
             loops: LoopTreatment::AsFormulation,
             max_iterations: 200,
+            full_covariance: false,
             override_calibration: BTreeMap::new(),
         }
     }
@@ -786,12 +789,23 @@ fn build(data: &Dataset, opts: &CalibrateOptions, with_loops: bool) -> Result<Bu
                         .max(sextant_robust::covariance::INITIAL_V)
                 }),
             );
-            problem.add_variable(shared, start);
+            if opts.full_covariance {
+                let mut full = sextant_robust::full_covariance_variable(start.len());
+                full.rows_mut(0, start.len()).copy_from(&start);
+                problem.add_variable(shared, full);
+            } else {
+                problem.add_variable(shared, start);
+            }
             covs.push((si, shared, minimum.clone()));
         }
         for (ri, row) in rows.iter().enumerate() {
             let f = row_factor(data, si, row, &layout)?;
             let id = match treatment {
+                LoopTreatment::AsFormulation if per_sensor && opts.full_covariance => {
+                    let d = sextant_robust::FullDce::new(f, minimum.clone(), shared)?;
+                    let unit = d.unit_noise();
+                    problem.add_entry(Box::new(d), unit, None)?
+                }
                 LoopTreatment::AsFormulation if per_sensor => {
                     let d = Dce::new(f, minimum.clone(), shared)?;
                     let unit = d.unit_noise();
@@ -887,7 +901,11 @@ fn report(
         .iter()
         .map(|(si, key, minimum)| {
             let v = values.get::<DVector<f64>>(*key)?;
-            let c = covariance::covariance(v.as_slice(), minimum);
+            let c = if opts.full_covariance {
+                covariance::full_covariance(v.as_slice(), minimum)
+            } else {
+                covariance::covariance(v.as_slice(), minimum)
+            };
             Ok(CovarianceEstimate {
                 sensor: h.sensors[*si].name.clone(),
                 sigma: (0..c.nrows()).map(|i| c[(i, i)].sqrt()).collect(),
