@@ -120,16 +120,19 @@ fn whitened<F: Factor>(
 /// A covariance variable may be shared by several factors (one per sensor instead of one per
 /// constraint): they must then have the same dimension and minimum covariance.
 #[derive(Clone, Debug)]
-pub struct Dce<F> {
+pub struct Dce<F>(Wrapped<F>);
+
+/// What the diagonal and the full covariance wrappers share: the factor, its minimum
+/// covariance, and the keys with the covariance variable's last.
+#[derive(Clone, Debug)]
+struct Wrapped<F> {
     inner: F,
     noise: NoiseModel,
     keys: Vec<Key>,
 }
 
-impl<F: Factor> Dce<F> {
-    /// `inner` with minimum covariance `minimum` and its covariance variable at `covariance`
-    /// (create it with [`covariance_variable`]).
-    pub fn new(inner: F, minimum: NoiseModel, covariance: Key) -> Result<Self, Error> {
+impl<F: Factor> Wrapped<F> {
+    fn new(inner: F, minimum: NoiseModel, covariance: Key) -> Result<Self, Error> {
         check_dim(&inner, &minimum)?;
         let mut keys = inner.keys().to_vec();
         keys.push(covariance);
@@ -140,19 +143,50 @@ impl<F: Factor> Dce<F> {
         })
     }
 
+    fn covariance_key(&self) -> Key {
+        self.keys[self.keys.len() - 1]
+    }
+
+    /// The covariance variable (the last of `vars`), checked to hold `len` numbers.
+    fn variable<'a>(
+        &self,
+        vars: &[&'a dyn Variable],
+        len: usize,
+        name: String,
+    ) -> Result<&'a DVector<f64>, Error> {
+        let v = downcast::<DVector<f64>>(self.covariance_key(), vars[vars.len() - 1])?;
+        if v.len() != len {
+            return Err(Error::FactorDimension {
+                factor: name,
+                keys: self.keys.clone(),
+                expected: len,
+                found: v.len(),
+            });
+        }
+        Ok(v)
+    }
+}
+
+impl<F: Factor> Dce<F> {
+    /// `inner` with minimum covariance `minimum` and its covariance variable at `covariance`
+    /// (create it with [`covariance_variable`]).
+    pub fn new(inner: F, minimum: NoiseModel, covariance: Key) -> Result<Self, Error> {
+        Wrapped::new(inner, minimum, covariance).map(Self)
+    }
+
     /// The covariance variable's key.
     pub fn covariance_key(&self) -> Key {
-        self.keys[self.keys.len() - 1]
+        self.0.covariance_key()
     }
 
     /// The minimum covariance's noise model.
     pub fn minimum(&self) -> &NoiseModel {
-        &self.noise
+        &self.0.noise
     }
 
     /// The noise model to add this factor with.
     pub fn unit_noise(&self) -> NoiseModel {
-        NoiseModel::unit(2 * self.inner.residual_dim())
+        NoiseModel::unit(2 * self.0.inner.residual_dim())
     }
 }
 
@@ -170,10 +204,10 @@ fn check_dim<F: Factor>(inner: &F, noise: &NoiseModel) -> Result<(), Error> {
 
 impl<F: Factor> Factor for Dce<F> {
     fn keys(&self) -> &[Key] {
-        &self.keys
+        &self.0.keys
     }
     fn residual_dim(&self) -> usize {
-        2 * self.inner.residual_dim()
+        2 * self.0.inner.residual_dim()
     }
     fn evaluate(
         &self,
@@ -182,16 +216,9 @@ impl<F: Factor> Factor for Dce<F> {
         jacobian: Option<&mut [f64]>,
     ) -> Result<(), Error> {
         let n = vars.len() - 1;
-        let m = self.inner.residual_dim();
-        let v = downcast::<DVector<f64>>(self.covariance_key(), vars[n])?;
-        if v.len() != m {
-            return Err(Error::FactorDimension {
-                factor: self.name(),
-                keys: self.keys.clone(),
-                expected: m,
-                found: v.len(),
-            });
-        }
+        let w = &self.0;
+        let m = w.inner.residual_dim();
+        let v = w.variable(vars, m, self.name())?;
         let (data, regulariser) = residual.split_at_mut(m);
         let scales: Vec<f64> = v.iter().map(|v| (-0.5 * v * v).exp()).collect();
         match jacobian {
@@ -199,13 +226,7 @@ impl<F: Factor> Factor for Dce<F> {
                 // Column-major 2m × (Σ dim + m): F's columns first, then one per vᵢ.
                 let inner_cols = j.len() / (2 * m) - m;
                 let mut inner_j = vec![0.0; m * inner_cols];
-                whitened(
-                    &self.inner,
-                    &self.noise,
-                    &vars[..n],
-                    data,
-                    Some(&mut inner_j),
-                )?;
+                whitened(&w.inner, &w.noise, &vars[..n], data, Some(&mut inner_j))?;
                 j.iter_mut().for_each(|x| *x = 0.0);
                 for (out, col) in j.chunks_exact_mut(2 * m).zip(inner_j.chunks_exact(m)) {
                     for i in 0..m {
@@ -218,7 +239,7 @@ impl<F: Factor> Factor for Dce<F> {
                     out[m + i] = 1.0;
                 }
             }
-            None => whitened(&self.inner, &self.noise, &vars[..n], data, None)?,
+            None => whitened(&w.inner, &w.noise, &vars[..n], data, None)?,
         }
         for i in 0..m {
             data[i] *= scales[i];
@@ -227,7 +248,7 @@ impl<F: Factor> Factor for Dce<F> {
         Ok(())
     }
     fn name(&self) -> String {
-        format!("Dce<{}>", self.inner.name())
+        format!("Dce<{}>", self.0.inner.name())
     }
 }
 
@@ -274,38 +295,27 @@ pub fn full_covariance(p: &[f64], minimum: &NoiseModel) -> DMatrix<f64> {
 /// is bounded below by Σ_min's (det C̃ ≥ 1); unlike the diagonal form, the full form bounds the
 /// determinant, not every direction, since correlations can trade one variance for another.
 #[derive(Clone, Debug)]
-pub struct FullDce<F> {
-    inner: F,
-    noise: NoiseModel,
-    keys: Vec<Key>,
-}
+pub struct FullDce<F>(Wrapped<F>);
 
 impl<F: Factor> FullDce<F> {
     /// `inner` with minimum covariance `minimum` and its full covariance variable at
     /// `covariance` (create it with [`full_covariance_variable`]).
     pub fn new(inner: F, minimum: NoiseModel, covariance: Key) -> Result<Self, Error> {
-        check_dim(&inner, &minimum)?;
-        let mut keys = inner.keys().to_vec();
-        keys.push(covariance);
-        Ok(Self {
-            inner,
-            noise: minimum,
-            keys,
-        })
+        Wrapped::new(inner, minimum, covariance).map(Self)
     }
 
     /// The noise model to add this factor with.
     pub fn unit_noise(&self) -> NoiseModel {
-        NoiseModel::unit(2 * self.inner.residual_dim())
+        NoiseModel::unit(2 * self.0.inner.residual_dim())
     }
 }
 
 impl<F: Factor> Factor for FullDce<F> {
     fn keys(&self) -> &[Key] {
-        &self.keys
+        &self.0.keys
     }
     fn residual_dim(&self) -> usize {
-        2 * self.inner.residual_dim()
+        2 * self.0.inner.residual_dim()
     }
     fn evaluate(
         &self,
@@ -314,17 +324,9 @@ impl<F: Factor> Factor for FullDce<F> {
         jacobian: Option<&mut [f64]>,
     ) -> Result<(), Error> {
         let n = vars.len() - 1;
-        let m = self.inner.residual_dim();
-        let key = self.keys[self.keys.len() - 1];
-        let p = downcast::<DVector<f64>>(key, vars[n])?;
-        if p.len() != m * (m + 1) / 2 {
-            return Err(Error::FactorDimension {
-                factor: self.name(),
-                keys: self.keys.clone(),
-                expected: m * (m + 1) / 2,
-                found: p.len(),
-            });
-        }
+        let w = &self.0;
+        let m = w.inner.residual_dim();
+        let p = w.variable(vars, m * (m + 1) / 2, self.name())?;
         let k = full_factor(p.as_slice(), m);
         let solve = |b: &mut [f64]| {
             // Forward substitution K y = b in place (K has a positive diagonal).
@@ -337,13 +339,7 @@ impl<F: Factor> Factor for FullDce<F> {
         let mut inner_j = jacobian
             .as_ref()
             .map(|j| vec![0.0; m * (j.len() / (2 * m) - p.len())]);
-        whitened(
-            &self.inner,
-            &self.noise,
-            &vars[..n],
-            data,
-            inner_j.as_deref_mut(),
-        )?;
+        whitened(&w.inner, &w.noise, &vars[..n], data, inner_j.as_deref_mut())?;
         solve(data);
         regulariser.copy_from_slice(&p.as_slice()[..m]);
         if let (Some(j), Some(mut ij)) = (jacobian, inner_j) {
@@ -379,7 +375,7 @@ impl<F: Factor> Factor for FullDce<F> {
         Ok(())
     }
     fn name(&self) -> String {
-        format!("FullDce<{}>", self.inner.name())
+        format!("FullDce<{}>", self.0.inner.name())
     }
 }
 

@@ -1,8 +1,10 @@
 //! The `sextant` program end to end on the demo graph shipped in `data/`.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod program;
+
+use std::path::Path;
+use std::process::Output;
 
 use sextant_manifolds::Manifold;
 use sextant_slam::graph::Vertex;
@@ -10,22 +12,7 @@ use sextant_slam::io::{ReadOptions, read_graph};
 use sextant_slam::posegraph::{ErrorConvention, chi2};
 use sextant_slam::synthetic::{ManhattanOptions, manhattan};
 
-fn data(file: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../data")
-        .join(file)
-}
-
-fn sextant(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sextant"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
+use program::{data, sextant, text};
 
 #[test]
 fn the_demo_data_is_what_the_generator_makes() {

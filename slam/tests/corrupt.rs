@@ -3,8 +3,9 @@
 //! noise statistics, determinism, switchable output, the outlier list and the command line.
 
 use std::collections::HashSet;
+mod program;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use nalgebra::{DMatrix, Vector3};
 use sextant_manifolds::{LieGroup, Manifold, Se3};
@@ -17,6 +18,8 @@ use sextant_slam::corrupt::{
 use sextant_slam::graph::{Edge, Measurement, PoseGraph, RobustTag, Vertex};
 use sextant_slam::io::{FileErrorKind, Format, ReadOptions, read_graph, write_graph_to};
 use sextant_slam::synthetic::{ManhattanOptions, manhattan};
+
+use program::{data, sextant, text};
 
 const MODES: [OutlierMode; 4] = [
     OutlierMode::Random,
@@ -537,23 +540,6 @@ fn impossible_requests_are_typed_errors() {
 
 // ---------------------------------------------------------------------------------------------
 // the command line
-
-fn data(file: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../data")
-        .join(file)
-}
-
-fn sextant(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sextant"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
 
 #[test]
 fn cli_corrupt_writes_the_graph_and_its_outlier_list() {

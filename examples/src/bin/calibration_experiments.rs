@@ -353,18 +353,11 @@ fn run(args: &Args) -> Result<String, SlamError> {
                 .count() as f64
                 / segs.len().max(1) as f64;
             let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len().max(1) as f64).sqrt();
-            let band = mean(
-                &segs
-                    .iter()
-                    .filter_map(|p| p.std.map(|s| 3.0 * s))
-                    .collect::<Vec<_>>(),
-            );
             let mut constant = d.clone();
             for s in &mut constant.header.sensors {
                 s.random_walk = None;
             }
             let k = solve(&constant, Formulation::Calib, LoopTreatment::AsFormulation)?;
-            let _ = band;
             Ok((c, rms, inside, k.ate_rmse.unwrap_or(f64::NAN)))
         })
         .collect::<Result<_, _>>()?;

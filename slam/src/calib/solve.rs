@@ -358,7 +358,7 @@ fn add_calibration(
                     continue;
                 }
                 if seg == 0 {
-                    add_prior(problem, spec, b, h.three_d, o)?;
+                    add_prior(problem, spec, b, o)?;
                 } else if let Some(w) = spec.random_walk {
                     let prev = segs[seg - 1]
                         .iter()
@@ -390,7 +390,6 @@ fn add_prior(
     problem: &mut Problem,
     spec: &SensorSpec,
     b: &Block,
-    three_d: bool,
     o: &BTreeMap<String, f64>,
 ) -> Result<(), SlamError> {
     let sigmas: Vec<f64> = b
@@ -399,35 +398,22 @@ fn add_prior(
         .map(|n| prior_sigma(n, value(spec, n, o)))
         .collect();
     let noise = NoiseModel::from_sigmas(&sigmas)?;
-    let v = problem.values().get_dyn(b.key)?.clone_box();
-    let id = match (spec.kind, b.names.len(), three_d) {
-        (SensorKind::ScanOdometry, _, _) => problem.add_factor(
-            Prior::new(b.key, *sextant_core::downcast::<Se2>(b.key, v.as_ref())?),
-            noise,
-        ),
-        (_, 1, _) => problem.add_factor(
-            Prior::new(
-                b.key,
-                *sextant_core::downcast::<SVector<f64, 1>>(b.key, v.as_ref())?,
-            ),
-            noise,
-        ),
-        (_, 2, _) => problem.add_factor(
-            Prior::new(
-                b.key,
-                *sextant_core::downcast::<SVector<f64, 2>>(b.key, v.as_ref())?,
-            ),
-            noise,
-        ),
-        _ => problem.add_factor(
-            Prior::new(
-                b.key,
-                *sextant_core::downcast::<SVector<f64, 3>>(b.key, v.as_ref())?,
-            ),
-            noise,
-        ),
-    }?;
-    let _: FactorId = id;
+    match (spec.kind, b.names.len()) {
+        (SensorKind::ScanOdometry, _) => prior_at_current::<Se2>(problem, b.key, noise),
+        (_, 1) => prior_at_current::<SVector<f64, 1>>(problem, b.key, noise),
+        (_, 2) => prior_at_current::<SVector<f64, 2>>(problem, b.key, noise),
+        _ => prior_at_current::<SVector<f64, 3>>(problem, b.key, noise),
+    }
+}
+
+/// A prior on `key` at its current value.
+fn prior_at_current<M: sextant_manifolds::Manifold<Scalar = f64>>(
+    problem: &mut Problem,
+    key: Key,
+    noise: NoiseModel,
+) -> Result<(), SlamError> {
+    let at = problem.values().get::<M>(key)?.clone();
+    problem.add_factor(Prior::new(key, at), noise)?;
     Ok(())
 }
 
@@ -800,7 +786,7 @@ fn build(data: &Dataset, opts: &CalibrateOptions, with_loops: bool) -> Result<Bu
         }
         for (ri, row) in rows.iter().enumerate() {
             let f = row_factor(data, si, row, &layout)?;
-            let id = match treatment {
+            match treatment {
                 LoopTreatment::AsFormulation if per_sensor && opts.full_covariance => {
                     let d = sextant_robust::FullDce::new(f, minimum.clone(), shared)?;
                     let unit = d.unit_noise();
@@ -842,7 +828,6 @@ fn build(data: &Dataset, opts: &CalibrateOptions, with_loops: bool) -> Result<Bu
                     id
                 }
             };
-            let _ = id;
         }
     }
     Ok(Built {
