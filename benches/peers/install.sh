@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Installs what the side-by-side peers (Ceres, GTSAM) need; safe to run again.
+# Installs what the side-by-side peers (Ceres, GTSAM, g2o) need; safe to run again.
 #
 #   bash benches/peers/install.sh          # then: bash benches/peers/build.sh
 #
@@ -10,14 +10,17 @@
 #   generic ATLAS, 35, or the reference BLAS; within noise of ATLAS here, a few % faster).
 #   Undo with: update-alternatives --config libblas.so.3-x86_64-linux-gnu (and liblapack).
 #   `apt-get update` runs only when one of them is missing.
-# - PyPI: gtsam==4.3.0 (the manylinux wheel, pulls numpy), installed into the
-#   `python3` on PATH (set PYTHON=... to choose another interpreter).
+# - PyPI: gtsam==4.3.0 (the manylinux wheel, pulls numpy) and g2opy==2.3.0 (g2o's own
+#   nanobind wheel, `import g2opy`; no CHOLMOD/CSparse inside, single-threaded), installed
+#   into the `python3` on PATH (set PYTHON=... to choose another interpreter).
 set -euo pipefail
 
 GTSAM_VERSION=4.3.0
+G2OPY_VERSION=2.3.0
 APT_PACKAGES=(libceres-dev cmake g++ time libopenblas0-serial)
 PYTHON=${PYTHON:-python3}
-gtsam_version() { "$PYTHON" -c 'import importlib.metadata as m; print(m.version("gtsam"))' 2>/dev/null || true; }
+pip_version() { "$PYTHON" -c "import importlib.metadata as m; print(m.version('$1'))" 2>/dev/null || true; }
+gtsam_version() { pip_version gtsam; }
 
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
@@ -34,5 +37,10 @@ if [[ "$(gtsam_version)" != "$GTSAM_VERSION" ]]; then
   "$PYTHON" -m pip install -q --root-user-action=ignore "gtsam==$GTSAM_VERSION"
 fi
 
+if [[ "$(pip_version g2opy)" != "$G2OPY_VERSION" ]]; then
+  echo "install.sh: pip install g2opy==$G2OPY_VERSION into $PYTHON"
+  "$PYTHON" -m pip install -q --root-user-action=ignore "g2opy==$G2OPY_VERSION"
+fi
+
 echo "install.sh: ceres $(dpkg-query -W -f='${Version}' libceres-dev)," \
-  "gtsam $(gtsam_version) ($PYTHON)"
+  "gtsam $(gtsam_version), g2opy $(pip_version g2opy) ($PYTHON)"

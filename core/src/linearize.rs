@@ -348,8 +348,21 @@ impl Structure {
         Ok(eval)
     }
 
-    /// H ← Σ JᵢᵀJᵢ, g ← Σ Jᵢᵀrᵢ in factor order.
-    fn scatter(&mut self) {
+    /// The cost at `values` with the factors' residuals and Jacobians kept in the per-factor
+    /// buffers, but H, g and the Jacobian system left as they are: a trial step that is
+    /// likely to be accepted then costs one evaluation ([`Structure::scatter`] makes it the
+    /// linearisation), and a rejected one leaves the old system intact for a retry.
+    pub fn evaluate_with_jacobians(
+        &mut self,
+        problem: &Problem,
+        values: &Values,
+        mode: RobustMode,
+    ) -> Result<Evaluation, Error> {
+        self.compute(problem, values, mode, true)
+    }
+
+    /// H ← Σ JᵢᵀJᵢ, g ← Σ Jᵢᵀrᵢ in factor order, from the last evaluation with Jacobians.
+    pub fn scatter(&mut self) {
         let h = &mut self.h;
         h.values.iter_mut().for_each(|v| *v = 0.0);
         self.gradient.iter_mut().for_each(|v| *v = 0.0);

@@ -321,8 +321,11 @@ impl<'a> Run<'a> {
             .retract_into(&self.problem.values, delta, &mut self.candidate);
     }
 
-    /// The cost at x ⊕ δ (left in the candidate); `Ok(None)` when it is not finite there.
-    fn trial(&mut self, delta: &[f64]) -> Result<Option<Evaluation>, Error> {
+    /// The cost at x ⊕ δ with the factors' Jacobians evaluated there too (left in the
+    /// candidate and the structure's buffers, H and g untouched), for a step that is likely
+    /// to be accepted: [`Run::accept_evaluated`] then needs no second evaluation. `Ok(None)`
+    /// when the cost is not finite there.
+    fn trial_with_jacobians(&mut self, delta: &[f64]) -> Result<Option<Evaluation>, Error> {
         let t = Instant::now();
         self.propose(delta);
         let (structure, problem, candidate, mode) = (
@@ -331,13 +334,26 @@ impl<'a> Run<'a> {
             &self.candidate,
             self.options.robust_mode,
         );
-        let e = Self::in_pool(&self.pool, || structure.evaluate(problem, candidate, mode));
+        let e = Self::in_pool(&self.pool, || {
+            structure.evaluate_with_jacobians(problem, candidate, mode)
+        });
         self.lin_seconds += t.elapsed().as_secs_f64();
         match e {
             Ok(e) if e.cost.is_finite() => Ok(Some(e)),
             Ok(_) | Err(Error::NonFinite { .. }) => Ok(None),
             Err(e) => Err(e),
         }
+    }
+
+    /// Accepts the candidate that [`Run::trial_with_jacobians`] evaluated as `e`: its
+    /// Jacobians become the linearisation without evaluating the factors again.
+    fn accept_evaluated(&mut self, e: Evaluation) -> Evaluation {
+        let t = Instant::now();
+        core::mem::swap(&mut self.problem.values, &mut self.candidate);
+        self.structure.scatter();
+        self.current = e;
+        self.lin_seconds += t.elapsed().as_secs_f64();
+        e
     }
 
     /// −(gᵀδ + ½δᵀHδ), the decrease the quadratic model predicts.
@@ -559,16 +575,42 @@ optimizer_common!(GaussNewton);
 /// Levenberg-Marquardt: (H + λD) δ = −g with the gain-ratio update of λ from Nielsen (1999),
 /// "Damping parameter in Marquardt's method", IMM-REP-1999-05: on success
 /// λ ← λ max(1/10, 1 − (2ρ − 1)³), ν ← 2; on failure λ ← λν, ν ← 2ν. Nielsen bounds the
-/// decrease by 1/3; 1/10 measured fewer iterations on the standard pose graphs (M3500 18 → 6,
-/// parking-garage 15 → 8, with λ₀ = 1e-6) and no extra rejected steps.
+/// decrease by 1/3; 1/10 measured fewer iterations on the standard pose graphs.
+///
+/// **Gauss-Newton first.** By default λ starts at 0, so the first step is the Gauss-Newton
+/// step, and λ returns to 0 once it has decayed below `collapse_lambda`. Only a step that
+/// fails (the cost rises, or H is not positive definite) turns the damping on, at
+/// `fallback_lambda`. A well-posed problem therefore takes Gauss-Newton's iterations and
+/// pays no extra solve, and a hard one keeps Levenberg-Marquardt's safeguard. Measured on the
+/// shared pose graphs and synthetic graphs with weakly informed chains: the damped
+/// strategy with λ₀ = 1e-6 took 7–16 iterations where Gauss-Newton took 4–8 (parking-garage
+/// 8 → 4, ringCity 16 → 8), reaching the same χ². When λ = 0 fails because H is singular
+/// (gauge freedom), the damping never collapses again in that run, so each iteration solves
+/// once. Set `initial_lambda` > 0 for the classic behaviour.
+///
+/// **Non-monotone Gauss-Newton steps.** An undamped step is accepted when its cost is below
+/// the largest of the costs before the last four accepted steps, not only below the current
+/// one: the non-monotone rule of Grippo, Lampariello & Lucidi (1986), "A nonmonotone line
+/// search technique for Newton's method", SIAM J. Numer. Anal. 23(4), which Ceres offers as
+/// `use_nonmonotonic_steps` (Conn, Gould & Toint 2000, "Trust-Region Methods", §10.1). On
+/// City10000 from its vertices the third Gauss-Newton step raises χ² by 6 % and the next one
+/// lowers it 300-fold; rejecting it cost three damped iterations (10 instead of 7). Damped
+/// steps must lower the cost.
 ///
 /// With `marquardt_scaling` (the default) D = diag(H) clamped to [1e-6, 1e32], as Ceres does;
-/// without it D = I. A rejected step changes only the diagonal, so it costs a numeric
-/// refactorisation and no new symbolic analysis.
+/// without it D = I and λ is relative to max Hᵢᵢ. A rejected step changes only the diagonal,
+/// so it costs a numeric refactorisation and no new symbolic analysis. Every trial point is
+/// evaluated with its Jacobians, so an accepted step needs no second evaluation.
 pub struct LevenbergMarquardt {
     core: Core,
-    /// λ₀ = `initial_lambda` (scaled) or `initial_lambda` · max Hᵢᵢ (unscaled). Default 1e-6.
+    /// λ₀, relative to D. Default 0: start with Gauss-Newton steps.
     pub initial_lambda: f64,
+    /// λ after a failed step taken with λ = 0. Default 1e-4 (Ceres' initial trust region
+    /// radius of 1e4 is λ = 1e-4).
+    pub fallback_lambda: f64,
+    /// After a successful step, λ below this becomes 0 (Gauss-Newton). Default 1e-7; 0
+    /// keeps the damping on for good.
+    pub collapse_lambda: f64,
     /// Scale the damping by diag(H). Default true.
     pub marquardt_scaling: bool,
 }
@@ -579,28 +621,42 @@ impl Default for LevenbergMarquardt {
     }
 }
 
+/// The damping settings of one Levenberg-Marquardt run.
+#[derive(Clone, Copy)]
+struct Damping {
+    initial: f64,
+    fallback: f64,
+    collapse: f64,
+    marquardt: bool,
+}
+
 impl LevenbergMarquardt {
     const NAME: &'static str = "Levenberg-Marquardt";
     const MAX_LAMBDA: f64 = 1e32;
-    const MIN_LAMBDA: f64 = 1e-16;
+    /// How many earlier costs a Gauss-Newton step may be measured against.
+    const NONMONOTONE_WINDOW: usize = 4;
 
     /// A Levenberg-Marquardt optimiser with `options`.
     pub fn new(options: Options) -> Self {
         Self {
             core: Core::new(options),
-            initial_lambda: 1e-6,
+            initial_lambda: 0.0,
+            fallback_lambda: 1e-4,
+            collapse_lambda: 1e-7,
             marquardt_scaling: true,
         }
     }
 
-    fn settings(&self) -> (f64, bool) {
-        (self.initial_lambda, self.marquardt_scaling)
+    fn settings(&self) -> Damping {
+        Damping {
+            initial: self.initial_lambda.max(0.0),
+            fallback: self.fallback_lambda.max(f64::MIN_POSITIVE),
+            collapse: self.collapse_lambda.max(0.0),
+            marquardt: self.marquardt_scaling,
+        }
     }
 
-    fn iterate(
-        (initial_lambda, marquardt_scaling): (f64, bool),
-        run: &mut Run<'_>,
-    ) -> Result<Termination, Error> {
+    fn iterate(settings: Damping, run: &mut Run<'_>) -> Result<Termination, Error> {
         let n = run.structure.h.n;
         let diag_of = |run: &Run<'_>| -> Vec<f64> {
             let h = &run.structure.h;
@@ -609,18 +665,18 @@ impl LevenbergMarquardt {
                 .map(|&p| h.values[p].clamp(1e-6, 1e32))
                 .collect()
         };
-        let mut scale = if marquardt_scaling {
+        let mut scale = if settings.marquardt {
             diag_of(run)
         } else {
-            vec![1.0; n]
+            vec![scale_max(&diag_of(run)); n]
         };
-        let mut lambda = if marquardt_scaling {
-            initial_lambda
-        } else {
-            initial_lambda * scale_max(&diag_of(run))
-        };
+        let mut lambda = settings.initial;
+        // Set once λ = 0 met a singular or indefinite H: from then on λ stays positive.
+        let mut floor = 0.0;
         let mut nu = 2.0;
         let mut damping = vec![0.0; n];
+        // The costs before the last accepted steps, for the non-monotone test.
+        let mut recent: Vec<f64> = Vec::with_capacity(Self::NONMONOTONE_WINDOW);
         for iteration in 1..=run.options.max_iterations {
             let gradient_norm = run.gradient_norm();
             if gradient_norm <= run.options.gradient_tolerance {
@@ -648,21 +704,38 @@ impl LevenbergMarquardt {
                         return Ok(Termination::ParameterTolerance);
                     }
                     let predicted = run.predicted(&delta);
-                    run.trial(&delta)?.map(|e| (e, predicted))
+                    run.trial_with_jacobians(&delta)?.map(|e| (e, predicted))
                 }
-                Err(LinearSolverError::NotPositiveDefinite { .. }) => None,
+                Err(LinearSolverError::NotPositiveDefinite { .. }) => {
+                    if lambda == 0.0 {
+                        floor = settings.fallback;
+                    }
+                    None
+                }
                 Err(e) => return Err(run.indefinite(e)),
             };
             let old = run.current.cost;
             let mut stop = None;
+            // A Gauss-Newton step may raise the cost for a while (non-monotone acceptance).
+            let reference = recent.iter().fold(old, |m: f64, c| m.max(*c));
             match outcome {
-                Some((e, predicted)) if predicted > 0.0 && old - e.cost > 0.0 => {
+                Some((e, predicted))
+                    if predicted > 0.0
+                        && (old - e.cost > 0.0 || (lambda == 0.0 && e.cost < reference)) =>
+                {
                     let rho = (old - e.cost) / predicted;
-                    let new = run.accept()?.cost;
-                    lambda = (lambda * (1.0 / 10.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3)))
-                        .max(Self::MIN_LAMBDA);
+                    if recent.len() == Self::NONMONOTONE_WINDOW {
+                        recent.remove(0);
+                    }
+                    recent.push(old);
+                    let new = run.accept_evaluated(e).cost;
+                    lambda *= (1.0 / 10.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3));
+                    if lambda < settings.collapse {
+                        lambda = 0.0;
+                    }
+                    lambda = lambda.max(floor);
                     nu = 2.0;
-                    if marquardt_scaling {
+                    if settings.marquardt {
                         scale = diag_of(run);
                     }
                     record.accepted = true;
@@ -672,7 +745,11 @@ impl LevenbergMarquardt {
                 }
                 other => {
                     record.cost_change = other.map_or(0.0, |(e, _)| e.cost - old);
-                    lambda *= nu;
+                    lambda = if lambda == 0.0 {
+                        settings.fallback
+                    } else {
+                        lambda * nu
+                    };
                     nu *= 2.0;
                     if lambda > Self::MAX_LAMBDA {
                         stop = Some(Termination::NoProgress);
@@ -831,14 +908,14 @@ impl Dogleg {
                 solve_seconds,
             };
             let mut stop = None;
-            let trial = run.trial(&delta)?;
+            let trial = run.trial_with_jacobians(&delta)?;
             let rho = match &trial {
                 Some(e) if predicted > 0.0 => (old - e.cost) / predicted,
                 _ => -1.0,
             };
             match trial {
-                Some(_) if rho > 1e-3 => {
-                    let new = run.accept()?.cost;
+                Some(e) if rho > 1e-3 => {
+                    let new = run.accept_evaluated(e).cost;
                     steps = None;
                     record.accepted = true;
                     record.cost = new;

@@ -9,12 +9,16 @@ use sextant_manifolds::{LieGroup, Real, Se2, Se3, So2, So3, lit};
 
 use crate::SlamError;
 use crate::graph::{Measurement, PoseGraph, Vertex};
+use crate::posegraph::{ErrorConvention, guess_chi2};
 
 /// How the optimiser's starting point is chosen.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Initialization {
-    /// The vertices of the file (a spanning tree when the file has none).
+    /// The file's guess when it already fits the measurements, else the one of the file's
+    /// guess and the chordal relaxation with the lower χ² ([`auto`]).
     #[default]
+    Auto,
+    /// The vertices of the file (a spanning tree when the file has none).
     File,
     /// Compose the measurements along a spanning tree from the anchor, odometry first.
     Odometry,
@@ -414,14 +418,72 @@ pub fn chordal(graph: &PoseGraph) -> Result<BTreeMap<u64, Vertex>, SlamError> {
     Ok(with_points(graph, out))
 }
 
-/// The initial values chosen by `how`.
+/// The initial values chosen by `how` (χ² in g2o's convention for [`Initialization::Auto`];
+/// [`auto`] takes the convention).
 pub fn initial_values(
     graph: &PoseGraph,
     how: Initialization,
 ) -> Result<BTreeMap<u64, Vertex>, SlamError> {
     match how {
+        Initialization::Auto => Ok(auto(graph, ErrorConvention::G2o)?.values),
         Initialization::File => from_file(graph),
         Initialization::Odometry => spanning_tree(graph),
         Initialization::Chordal => chordal(graph),
     }
+}
+
+/// A guess already fits its measurements when its χ² per residual row is at most this: the
+/// expected value at the optimum is about 1 (less on the standard sets, whose information is
+/// overstated), while an odometry-chained guess of a graph with loop closures is 10²–10⁵.
+pub const GOOD_GUESS_CHI2_PER_ROW: f64 = 1.0;
+
+/// What [`auto`] chose, and why.
+#[derive(Clone, Debug)]
+pub struct Chosen {
+    /// The initial values.
+    pub values: BTreeMap<u64, Vertex>,
+    /// The guess taken: [`Initialization::File`] or [`Initialization::Chordal`].
+    pub how: Initialization,
+    /// χ² of the file's guess (the spanning tree when the file has no vertices).
+    pub file_chi2: f64,
+    /// χ² of the chordal guess, when it was computed.
+    pub chordal_chi2: Option<f64>,
+}
+
+/// The initial guess `--init auto` takes: the file's (a spanning tree without vertices) when
+/// its χ² per residual row in `convention` is at most [`GOOD_GUESS_CHI2_PER_ROW`], so that a
+/// good guess does not pay for the relaxation; otherwise the chordal relaxation too, and the
+/// one with the lower χ².
+///
+/// Why χ² decides: an odometry-chained guess has drifted along the whole trajectory, so its
+/// loop closures are far off, and a local method started there can stop in a minimum that
+/// the chordal relaxation, which solves the rotations globally (Carlone et al. 2015), avoids.
+/// On a simulated Manhattan world with rotational noise (800 poses, σ_θ = 0.1 rad beyond the
+/// information's) the file's guess led Levenberg-Marquardt to χ² 1.59e6 and the chordal
+/// guess to 2.73e4; on every shared dataset both reach the same optimum, and the chordal
+/// start needs fewer iterations (City10000 7 → 4).
+pub fn auto(graph: &PoseGraph, convention: ErrorConvention) -> Result<Chosen, SlamError> {
+    let file = from_file(graph)?;
+    let (file_chi2, rows) = guess_chi2(graph, &file, convention)?;
+    if file_chi2 <= GOOD_GUESS_CHI2_PER_ROW * rows as f64 {
+        return Ok(Chosen {
+            values: file,
+            how: Initialization::File,
+            file_chi2,
+            chordal_chi2: None,
+        });
+    }
+    let relaxed = chordal(graph)?;
+    let (chordal_chi2, _) = guess_chi2(graph, &relaxed, convention)?;
+    let (values, how) = if chordal_chi2 < file_chi2 {
+        (relaxed, Initialization::Chordal)
+    } else {
+        (file, Initialization::File)
+    };
+    Ok(Chosen {
+        values,
+        how,
+        file_chi2,
+        chordal_chi2: Some(chordal_chi2),
+    })
 }

@@ -21,7 +21,7 @@ use sextant_slam::corrupt::{
     write_outliers,
 };
 use sextant_slam::graph::{PoseGraph, Vertex};
-use sextant_slam::init::{Initialization, initial_values};
+use sextant_slam::init::{self, Initialization, initial_values};
 use sextant_slam::io::{self, Format, ReadOptions};
 use sextant_slam::metrics::{Alignment, TrajectoryErrors, evaluate, matched};
 use sextant_slam::plot::{PlotData, plot_trajectories};
@@ -84,6 +84,7 @@ enum ErrorArg {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum InitArg {
+    Auto,
     File,
     Odometry,
     Chordal,
@@ -114,9 +115,10 @@ struct OptimizeArgs {
     /// and Ceres minimise) or Log(z⁻¹ xi⁻¹ xj) (what GTSAM minimises).
     #[arg(long, value_enum, default_value = "g2o")]
     error: ErrorArg,
-    /// The initial guess: the file's vertices, a spanning tree of the measurements, or the
-    /// chordal relaxation of the rotations.
-    #[arg(long, value_enum, default_value = "file")]
+    /// The initial guess: auto (the file's when it fits the measurements, else the lower-χ²
+    /// of it and the chordal relaxation), the file's vertices, a spanning tree of the
+    /// measurements, or the chordal relaxation of the rotations.
+    #[arg(long, value_enum, default_value = "auto")]
     init: InitArg,
     /// Repair information matrices that are not symmetric positive definite (eigenvalues
     /// floored) instead of rejecting the file.
@@ -282,24 +284,42 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
         );
     }
     let graph = loaded.graph;
-    let how = match args.init {
-        InitArg::File => Initialization::File,
-        InitArg::Odometry => Initialization::Odometry,
-        InitArg::Chordal => Initialization::Chordal,
-    };
-    let initial = initial_values(&graph, how)?;
     let convention = match args.error {
         ErrorArg::G2o => ErrorConvention::G2o,
         ErrorArg::Lie => ErrorConvention::Lie,
     };
+    let init_start = Instant::now();
+    // The chordal relaxation is least squares over every edge: outliers bend it, so a robust
+    // solve starts from the file's guess (on M3500 with 500 random outliers, SC from the
+    // chordal guess ended 31.8 m off, from the file's 0.010 m).
+    let robust_graph =
+        args.robust != RobustMethod::None || graph.edges.iter().any(|e| e.robust.is_some());
+    let (initial, init_name) = match args.init {
+        InitArg::Auto if robust_graph => {
+            eprintln!("init auto: the file's guess (robust edges: no chordal relaxation)");
+            (initial_values(&graph, Initialization::File)?, "file")
+        }
+        InitArg::Auto => {
+            let chosen = init::auto(&graph, convention)?;
+            eprintln!("{}", describe_choice(&chosen));
+            let name = match chosen.how {
+                Initialization::Chordal => "chordal",
+                _ => "file",
+            };
+            (chosen.values, name)
+        }
+        InitArg::File => (initial_values(&graph, Initialization::File)?, "file"),
+        InitArg::Odometry => (
+            initial_values(&graph, Initialization::Odometry)?,
+            "odometry",
+        ),
+        InitArg::Chordal => (initial_values(&graph, Initialization::Chordal)?, "chordal"),
+    };
+    let init_seconds = init_start.elapsed().as_secs_f64();
     let selection = match args.robust_on {
         RobustOnArg::LoopClosures => Selection::LoopClosures,
         RobustOnArg::All => Selection::All,
     };
-    let mut rp = robust::build(&graph, &initial, convention, &name, args.robust, selection)?;
-    if let Some(id) = rp.built.anchored {
-        eprintln!("no vertex is fixed: anchoring the first pose ({id})");
-    }
     let opts = Options {
         max_iterations: args.max_iterations,
         num_threads: args.threads,
@@ -307,11 +327,10 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
     };
     let solver = linear_solver(args.linear_solver, args.threads);
     eprintln!(
-        "{name}: {} variables, {} factors, {} error convention, {} robust edges ({})",
-        rp.built.problem.num_variables(),
-        rp.built.problem.num_factors(),
+        "{name}: {} poses, {} edges, {} error convention, robust method {}",
+        graph.vertices.len().max(initial.len()),
+        graph.edges.len(),
         convention.name(),
-        rp.robust.len(),
         args.robust
     );
     eprintln!("iter              χ²          Δχ²     |step|    damping  time[s]");
@@ -342,11 +361,27 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
             Box::new(move |p| o.optimize(p))
         }
     };
-    let summaries = rp.optimize(&mut run)?;
+    let solved = robust::solve(
+        &graph,
+        &initial,
+        convention,
+        &name,
+        args.robust,
+        selection,
+        &mut run,
+    )?;
+    let (rp, summaries) = (solved.problem, solved.summaries);
+    if let Some(id) = rp.built.anchored {
+        eprintln!("no vertex is fixed: anchoring the first pose ({id})");
+    }
     let iterations: usize = summaries.iter().map(|s| s.iterations.len()).sum();
-    let mut summary: Summary = summaries.last().cloned().ok_or_else(|| SlamError::Graph {
-        message: "the optimiser did not run".into(),
-    })?;
+    let mut summary: Summary =
+        summaries
+            .get(solved.winner)
+            .cloned()
+            .ok_or_else(|| SlamError::Graph {
+                message: "the optimiser did not run".into(),
+            })?;
     if let Some(first) = summaries.first() {
         summary.initial_chi2 = first.initial_chi2;
         summary.initial_cost = first.initial_cost;
@@ -418,6 +453,8 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
             "linearize_seconds": summaries.iter().flat_map(|s| &s.iterations).map(|r| r.linearize_seconds).sum::<f64>(),
             "linear_solver_seconds": summaries.iter().flat_map(|s| &s.iterations).map(|r| r.solve_seconds).sum::<f64>(),
             "total_seconds": start.elapsed().as_secs_f64(),
+            "init": init_name,
+            "init_seconds": init_seconds,
             "anchored": built.anchored,
             "repaired_information": loaded.repaired_information,
         });
@@ -429,6 +466,26 @@ fn optimize(args: OptimizeArgs) -> Result<(), SlamError> {
         print_json(&json);
     }
     Ok(())
+}
+
+/// One line on what `--init auto` chose.
+fn describe_choice(chosen: &init::Chosen) -> String {
+    match chosen.chordal_chi2 {
+        None => format!(
+            "init auto: the file's guess fits the measurements (χ² {:.6e})",
+            chosen.file_chi2
+        ),
+        Some(c) => format!(
+            "init auto: {} (χ² {:.6e} chordal, {:.6e} file)",
+            if chosen.how == Initialization::Chordal {
+                "chordal relaxation"
+            } else {
+                "the file's guess"
+            },
+            c,
+            chosen.file_chi2
+        ),
+    }
 }
 
 #[allow(clippy::print_stdout)]

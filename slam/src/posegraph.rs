@@ -192,6 +192,52 @@ pub fn solution(
         .collect()
 }
 
+/// Each edge's χ² = eᵀΩe at `vertices` in `convention` and its residual dimension, edge by
+/// edge without building a problem (cheap enough to judge a guess or a solution). An edge
+/// with an end missing from `vertices` gets (0, 0).
+pub fn edge_chi2(
+    graph: &PoseGraph,
+    vertices: &BTreeMap<u64, Vertex>,
+    convention: ErrorConvention,
+) -> Result<Vec<(f64, usize)>, SlamError> {
+    let variable = |id: u64| -> Option<&dyn sextant_core::Variable> {
+        Some(match vertices.get(&id)? {
+            Vertex::Se2(x) => x,
+            Vertex::Se3(x) => x,
+            Vertex::Point2(x) => x,
+            Vertex::Point3(x) => x,
+        })
+    };
+    let mut r = Vec::new();
+    graph
+        .edges
+        .iter()
+        .map(|edge| {
+            let (Some(a), Some(b)) = (variable(edge.from), variable(edge.to)) else {
+                return Ok((0.0, 0));
+            };
+            let factor = edge_factor(edge, convention);
+            r.clear();
+            r.resize(factor.residual_dim(), 0.0);
+            factor.evaluate(&[a, b], &mut r, None)?;
+            edge_noise(edge, "")?.whiten(&mut r);
+            Ok((r.iter().map(|v| v * v).sum::<f64>(), r.len()))
+        })
+        .collect()
+}
+
+/// χ² = Σ eᵀΩe of `graph` at `vertices` in `convention` and the number of residual rows,
+/// from [`edge_chi2`].
+pub fn guess_chi2(
+    graph: &PoseGraph,
+    vertices: &BTreeMap<u64, Vertex>,
+    convention: ErrorConvention,
+) -> Result<(f64, usize), SlamError> {
+    Ok(edge_chi2(graph, vertices, convention)?
+        .into_iter()
+        .fold((0.0, 0), |(c, n), (e, d)| (c + e, n + d)))
+}
+
 /// χ² = Σ eᵀΩe of `graph` at `vertices` in `convention` (not halved).
 pub fn chi2(
     graph: &PoseGraph,

@@ -15,7 +15,8 @@ use nalgebra::DVector;
 use sextant_core::{Factor, FactorId, Key, NoiseModel, Problem, RobustKernel, Summary};
 use sextant_robust::{
     Cauchy, ClosedFormDce, Component, Dce, Dcs, GemanMcClure, Gnc, GncLoss, GncOptions, Huber,
-    MaxMixture, SwitchFunction, Switchable, Tukey, covariance, covariance_variable,
+    MaxMixture, Scaled, SwitchFunction, Switchable, Tukey, chi2_quantile_99, covariance,
+    covariance_variable,
 };
 
 use crate::SlamError;
@@ -60,10 +61,13 @@ pub enum RobustMethod {
     GncTls(Option<f64>),
     /// `gnc-gm[:C]`, graduated non-convexity towards Geman-McClure, threshold as for TLS.
     GncGm(Option<f64>),
+    /// `auto`: dynamic covariance scaling (Φ = 1), robust to the start, then least squares
+    /// on the edges it keeps ([`solve`]). No parameter.
+    Auto,
 }
 
 /// The syntax `--robust` accepts, for error messages.
-pub const ROBUST_SYNTAX: &str = "none|huber:K|cauchy:K|gm:K|tukey:K|dcs:PHI|sc[:SIGMA]|sc-sigmoid|\
+pub const ROBUST_SYNTAX: &str = "none|auto|huber:K|cauchy:K|gm:K|tukey:K|dcs:PHI|sc[:SIGMA]|sc-sigmoid|\
                                  dce|cdce|maxmix:W[:S]|gnc-tls[:C]|gnc-gm[:C]";
 
 impl FromStr for RobustMethod {
@@ -86,7 +90,7 @@ impl FromStr for RobustMethod {
             }
         };
         let max_args = match name {
-            "none" | "sc-sigmoid" | "dce" | "cdce" => 0,
+            "none" | "auto" | "sc-sigmoid" | "dce" | "cdce" => 0,
             "maxmix" => 2,
             _ => 1,
         };
@@ -97,6 +101,7 @@ impl FromStr for RobustMethod {
         }
         Ok(match name {
             "none" => Self::None,
+            "auto" => Self::Auto,
             "huber" => Self::Huber(number(0, None)?),
             "cauchy" => Self::Cauchy(number(0, None)?),
             "gm" => Self::GemanMcClure(number(0, None)?),
@@ -132,6 +137,7 @@ impl fmt::Display for RobustMethod {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::None => write!(f, "none"),
+            Self::Auto => write!(f, "auto"),
             Self::Huber(k) => write!(f, "huber:{k}"),
             Self::Cauchy(k) => write!(f, "cauchy:{k}"),
             Self::GemanMcClure(k) => write!(f, "gm:{k}"),
@@ -216,37 +222,60 @@ pub fn build(
         })
         .map(|(i, _)| i)
         .collect();
+    let mut switches_added = BTreeSet::new();
+    build_planned(
+        graph,
+        initial,
+        convention,
+        path,
+        method,
+        |problem, index, edge, dim| {
+            if method == RobustMethod::None {
+                match edge.robust {
+                    None => Ok(None),
+                    Some(tag) => Ok(Some(tagged(
+                        graph,
+                        problem,
+                        edge,
+                        tag,
+                        &mut switches_added,
+                    )?)),
+                }
+            } else if selected.contains(&index) {
+                Ok(Some(planned(problem, method, index as u64, dim)?))
+            } else {
+                Ok(None)
+            }
+        },
+    )
+}
+
+/// Builds the problem of `graph` with the robust plan `plan` gives each edge (edge index,
+/// edge, residual dimension), `None` for plain least squares.
+fn build_planned(
+    graph: &PoseGraph,
+    initial: &BTreeMap<u64, Vertex>,
+    convention: ErrorConvention,
+    path: &str,
+    method: RobustMethod,
+    mut plan: impl FnMut(&mut Problem, usize, &Edge, usize) -> Result<Option<Plan>, SlamError>,
+) -> Result<RobustProblem, SlamError> {
     let mut robust = Vec::new();
     let mut plans = Vec::new();
-    let mut switches_added = BTreeSet::new();
     let built = build_problem_with(
         graph,
         initial,
         convention,
         path,
         |problem, index, edge, factor, noise| {
-            let plan = if method == RobustMethod::None {
-                match edge.robust {
-                    None => None,
-                    Some(tag) => Some(tagged(graph, problem, edge, tag, &mut switches_added)?),
-                }
-            } else if selected.contains(&index) {
-                Some(planned(
-                    problem,
-                    method,
-                    index as u64,
-                    factor.residual_dim(),
-                )?)
-            } else {
-                None
-            };
-            let id = match &plan {
+            let planned = plan(problem, index, edge, factor.residual_dim())?;
+            let id = match &planned {
                 None => problem.add_entry(factor, noise, None)?,
-                Some(plan) => add(problem, plan, factor, noise)?,
+                Some(p) => add(problem, p, factor, noise)?,
             };
-            if let Some(plan) = plan {
+            if let Some(p) = planned {
                 robust.push((id, index));
-                plans.push(plan);
+                plans.push(p);
             }
             Ok(id)
         },
@@ -307,6 +336,7 @@ fn planned(
         RobustMethod::GemanMcClure(k) => kernel(Arc::new(GemanMcClure { k })),
         RobustMethod::Tukey(k) => kernel(Arc::new(Tukey { k })),
         RobustMethod::Dcs(phi) => kernel(Arc::new(Dcs { phi })),
+        RobustMethod::Auto => kernel(Arc::new(Dcs { phi: 1.0 })),
         RobustMethod::Switchable(_) | RobustMethod::SwitchableSigmoid => {
             let (function, sigma) = match method {
                 RobustMethod::Switchable(sigma) => (SwitchFunction::Linear, sigma),
@@ -467,6 +497,231 @@ impl RobustProblem {
             .map(|(i, _)| i)
             .collect())
     }
+}
+
+/// Above this share of its robust edges rejected, a solve from the given start is suspected
+/// of being stuck at the start, and [`solve`] tries again from a graduated non-convexity
+/// solution. Clean graphs reject almost none; a start whose drift puts every true loop
+/// closure far off rejects nearly all (City10000 edges-only under SC: 9866 of 10688).
+pub const STUCK_SHARE: f64 = 0.5;
+
+/// The robust methods whose outcome depends on the start: every one but least squares and
+/// graduated non-convexity, which starts from the least-squares solution by construction.
+fn start_sensitive(method: RobustMethod) -> bool {
+    !matches!(
+        method,
+        RobustMethod::None | RobustMethod::GncTls(_) | RobustMethod::GncGm(_)
+    )
+}
+
+/// The truncated least-squares cost Σ min(χ²ᵢ, χ²₀.₉₉(dᵢ)) over the robust edges plus Σ χ²
+/// over the others at the solution of `solved`: the consensus measure [`solve`] compares two
+/// solutions by, whatever the method: a method's own cost is a poor judge between two runs
+/// of it (on a simulated car route with 500 local-group outliers, DCS with Φ = 3.8 from the
+/// least-squares solution ended 1.7 m off with a lower DCS cost than its run from the start,
+/// 1.8 cm off).
+fn consensus(
+    graph: &PoseGraph,
+    solved: &RobustProblem,
+    like: &BTreeMap<u64, Vertex>,
+) -> Result<f64, SlamError> {
+    let vertices = crate::posegraph::solution(&solved.built.problem, like)?;
+    let robust: BTreeSet<usize> = solved.robust.iter().map(|(_, i)| *i).collect();
+    Ok(
+        crate::posegraph::edge_chi2(graph, &vertices, solved.convention)?
+            .into_iter()
+            .enumerate()
+            .map(|(i, (chi2, dim))| {
+                if robust.contains(&i) {
+                    chi2.min(chi2_quantile_99(dim.max(1)))
+                } else {
+                    chi2
+                }
+            })
+            .sum(),
+    )
+}
+
+/// A robust pose graph solved by [`solve`].
+pub struct Solved {
+    /// The robust problem at its solution.
+    pub problem: RobustProblem,
+    /// Every solve's summary, in the order they ran (the work done).
+    pub summaries: Vec<Summary>,
+    /// The index in `summaries` of the solve whose result `problem` holds.
+    pub winner: usize,
+}
+
+/// Builds and solves `graph` with `method`, robust to the start, with `optimize` (any
+/// optimiser).
+///
+/// A front end's start (odometry chained along a spanning tree) can have drifted so far that
+/// every true loop closure looks like an outlier: switchable constraints switch them all off,
+/// DCS scales them all to nothing, and the solution stays at the odometry (on a simulated
+/// 4500-pose car route, edges only, DCS ended 17.8 m off the optimum with 107 of its 112 loop
+/// closures rejected). So when the solve from the start rejects more than [`STUCK_SHARE`] of
+/// the robust edges, the graph is also solved by graduated non-convexity towards truncated
+/// least squares (Yang, Antonante, Tzoumas & Carlone 2020, "Graduated non-convexity for
+/// robust spatial perception", RA-L 5(2)), which needs no start because its first round is
+/// least squares, and `method` is solved again from that solution, its auxiliary variables
+/// (switches, covariances) at their usual initial values. The run with the lower truncated
+/// least-squares cost ([`consensus`]) wins. Methods that do not depend on the start (least
+/// squares, GNC) are solved once.
+///
+/// [`RobustMethod::Auto`] is DCS with Φ = 1 solved this way, then refitted: the edges whose
+/// χ² at the solution is at most χ²₀.₉₉ of their dimension (4 times that in the first
+/// round) are solved by least squares with the others left out, and the split is made
+/// again at that solution, until it stops changing (at most [`REFIT_ROUNDS`] times); the
+/// refit is kept when its truncated least-squares cost is not above the DCS solution's. DCS finds the inliers; the refit removes the
+/// bias DCS leaves on inliers whose χ² exceeds Φ (33 of 112 true loop closures of the car
+/// route above, 4.6 cm ATE off the least-squares optimum), so a clean graph ends at its
+/// least-squares optimum.
+pub fn solve(
+    graph: &PoseGraph,
+    initial: &BTreeMap<u64, Vertex>,
+    convention: ErrorConvention,
+    path: &str,
+    method: RobustMethod,
+    selection: Selection,
+    mut optimize: impl FnMut(&mut Problem) -> Result<Summary, sextant_core::Error>,
+) -> Result<Solved, SlamError> {
+    let core = match method {
+        RobustMethod::Auto => RobustMethod::Dcs(1.0),
+        other => other,
+    };
+    let mut solved = solve_from_start(
+        graph,
+        initial,
+        convention,
+        path,
+        core,
+        selection,
+        &mut optimize,
+    )?;
+    if method == RobustMethod::Auto {
+        refit(graph, initial, path, &mut solved, &mut optimize)?;
+    }
+    Ok(solved)
+}
+
+/// At most this many least-squares refits of the inliers for [`RobustMethod::Auto`].
+pub const REFIT_ROUNDS: usize = 5;
+
+/// The refit's threshold in its first rounds, in multiples of χ²₀.₉₉: it narrows to the
+/// quantile as the solution leaves the bias of DCS, so that inliers DCS had strained are
+/// not left out for good (with the quantile from the first round, 18 of 112 true loop
+/// closures of a simulated car route stayed out and the result stayed 5.9 cm off the
+/// optimum; with 4 times it, all came back and it ended at the optimum).
+const REFIT_WIDENING: [f64; 2] = [4.0, 1.0];
+
+/// The refit of [`solve`] for `auto`: least squares on the robust edges whose χ² is at most
+/// χ²₀.₉₉ of their dimension (a weight of 1, the others 0), until the split repeats.
+fn refit(
+    graph: &PoseGraph,
+    initial: &BTreeMap<u64, Vertex>,
+    path: &str,
+    solved: &mut Solved,
+    optimize: &mut impl FnMut(&mut Problem) -> Result<Summary, sextant_core::Error>,
+) -> Result<(), SlamError> {
+    let robust: BTreeSet<usize> = solved.problem.robust.iter().map(|(_, i)| *i).collect();
+    let convention = solved.problem.convention;
+    let before = consensus(graph, &solved.problem, initial)?;
+    let mut current: Option<(RobustProblem, usize)> = None;
+    let mut split: Option<Vec<bool>> = None;
+    for round in 0..REFIT_ROUNDS {
+        let widen = REFIT_WIDENING.get(round).copied().unwrap_or(1.0);
+        let at = current.as_ref().map_or(&solved.problem, |(p, _)| p);
+        let vertices = crate::posegraph::solution(&at.built.problem, initial)?;
+        let inlier: Vec<bool> = crate::posegraph::edge_chi2(graph, &vertices, convention)?
+            .into_iter()
+            .map(|(chi2, dim)| chi2 <= widen * chi2_quantile_99(dim.max(1)))
+            .collect();
+        if widen == 1.0 && split.as_ref() == Some(&inlier) {
+            break;
+        }
+        let mut next = build_planned(
+            graph,
+            &vertices,
+            convention,
+            path,
+            RobustMethod::Auto,
+            |_, index, _, _| {
+                Ok(robust.contains(&index).then(|| {
+                    Plan::Kernel(Arc::new(Scaled {
+                        weight: if inlier[index] { 1.0 } else { 0.0 },
+                    }))
+                }))
+            },
+        )?;
+        let mut summaries = next.optimize(&mut *optimize)?;
+        let last = solved.summaries.len() + summaries.len().saturating_sub(1);
+        solved.summaries.append(&mut summaries);
+        current = Some((next, last));
+        split = Some(inlier);
+    }
+    // The refit must not lose consensus: it is kept when its truncated least-squares cost is
+    // at most that of the DCS solution it started from.
+    if let Some((problem, last)) = current {
+        if consensus(graph, &problem, initial)? <= before {
+            solved.problem = problem;
+            solved.winner = last;
+        }
+    }
+    Ok(())
+}
+
+/// [`solve`] without the refit: `method` from the start, and again from a GNC solution when
+/// the first run looks stuck.
+fn solve_from_start(
+    graph: &PoseGraph,
+    initial: &BTreeMap<u64, Vertex>,
+    convention: ErrorConvention,
+    path: &str,
+    method: RobustMethod,
+    selection: Selection,
+    optimize: &mut impl FnMut(&mut Problem) -> Result<Summary, sextant_core::Error>,
+) -> Result<Solved, SlamError> {
+    let mut first = build(graph, initial, convention, path, method, selection)?;
+    let mut summaries = first.optimize(&mut *optimize)?;
+    let rejected = first.rejected(graph)?.len() as f64;
+    let stuck = rejected > STUCK_SHARE * first.robust.len() as f64;
+    if !(stuck && start_sensitive(method)) {
+        let winner = summaries.len().saturating_sub(1);
+        return Ok(Solved {
+            problem: first,
+            summaries,
+            winner,
+        });
+    }
+    log::warn!(
+        "{rejected} of {} robust edges rejected from the start: solving again from a \
+         graduated non-convexity solution",
+        first.robust.len()
+    );
+    let mut gnc = build(
+        graph,
+        initial,
+        convention,
+        path,
+        RobustMethod::GncTls(None),
+        selection,
+    )?;
+    summaries.extend(gnc.optimize(&mut *optimize)?);
+    let start = crate::posegraph::solution(&gnc.built.problem, initial)?;
+    let mut second = build(graph, &start, convention, path, method, selection)?;
+    let again = second.optimize(&mut *optimize)?;
+    let (problem, winner) =
+        if consensus(graph, &second, initial)? < consensus(graph, &first, initial)? {
+            (second, summaries.len() + again.len() - 1)
+        } else {
+            (first, 0)
+        };
+    summaries.extend(again);
+    Ok(Solved {
+        problem,
+        summaries,
+        winner,
+    })
 }
 
 /// Precision and recall of `rejected` against the true `outliers` (edge indices). With

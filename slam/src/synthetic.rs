@@ -101,6 +101,138 @@ pub fn manhattan(options: &ManhattanOptions) -> (PoseGraph, Vec<Se2>) {
     (graph, truth)
 }
 
+/// A simulated car route: the long, drifting trajectory a front end hands over.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CarOptions {
+    /// Number of poses, one per metre driven.
+    pub poses: usize,
+    /// Side of a city block [m]; the car drives on a 4 × 4 grid of blocks.
+    pub block: f64,
+    /// Odometry σ: x, y [m], θ [rad]. The heading noise is what makes the route drift.
+    pub sigmas: [f64; 3],
+    /// Loop-closure σ: x, y [m], θ [rad].
+    pub loop_sigmas: [f64; 3],
+    /// At most one loop closure per this many poses.
+    pub loop_every: usize,
+    /// Seed of the random numbers.
+    pub seed: u64,
+}
+
+impl Default for CarOptions {
+    fn default() -> Self {
+        Self {
+            poses: 4500,
+            block: 100.0,
+            sigmas: [0.05, 0.02, 0.004],
+            loop_sigmas: [0.1, 0.1, 0.01],
+            loop_every: 10,
+            seed: 1,
+        }
+    }
+}
+
+/// A car driving a KITTI-like route: straight blocks with turns at intersections, odometry
+/// whose heading noise makes the chained trajectory drift by metres, and few but strong loop
+/// closures (one per `loop_every` poses at most, to a pose more than 200 poses back within
+/// 2 m and 0.3 rad). The graph has edges only, so a solver starts from the odometry along
+/// its spanning tree; returns it and the true poses.
+pub fn car_route(options: &CarOptions) -> (PoseGraph, Vec<Se2>) {
+    let mut rng = StdRng::seed_from_u64(options.seed);
+    let normals = |s: [f64; 3]| {
+        s.map(|v| Normal::new(0.0, v.abs()).unwrap_or_else(|_| unreachable!("σ ≥ 0")))
+    };
+    let information = |s: [f64; 3]| {
+        DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+            3,
+            s.iter().map(|v| 1.0 / (v * v).max(1e-12)),
+        ))
+    };
+    let (odo_noise, loop_noise) = (normals(options.sigmas), normals(options.loop_sigmas));
+    let (odo_info, loop_info) = (
+        information(options.sigmas),
+        information(options.loop_sigmas),
+    );
+    let mut truth = vec![Se2::identity()];
+    let (mut x, mut y, mut heading) = (0.0f64, 0.0f64, 0.0f64);
+    let extent = 4.0 * options.block;
+    let steps = options.block.round().max(1.0) as usize;
+    while truth.len() < options.poses {
+        for _ in 0..steps {
+            x += heading.cos();
+            y += heading.sin();
+            truth.push(Se2::new(x, y, heading));
+            if truth.len() >= options.poses {
+                break;
+            }
+        }
+        let mut turns = [
+            0.0,
+            std::f64::consts::FRAC_PI_2,
+            -std::f64::consts::FRAC_PI_2,
+        ];
+        let pick: f64 = rand::RngExt::random(&mut rng);
+        turns.rotate_left((pick * 3.0) as usize % 3);
+        let inside = |h: f64| {
+            let (nx, ny) = (x + options.block * h.cos(), y + options.block * h.sin());
+            (-1e-6..=extent + 1e-6).contains(&nx) && (-1e-6..=extent + 1e-6).contains(&ny)
+        };
+        heading = match turns.iter().find(|&&d| inside(heading + d)) {
+            Some(d) => heading + d,
+            None => heading + std::f64::consts::PI,
+        };
+    }
+    let mut graph = PoseGraph::new();
+    let measure =
+        |i: usize, j: usize, noise: &[Normal<f64>; 3], info: &DMatrix<f64>, rng: &mut StdRng| {
+            let z = truth[i].inverse().compose(&truth[j]);
+            let n = Vector3::from_fn(|k, _| noise[k].sample(rng));
+            Edge::new(
+                i as u64,
+                j as u64,
+                Measurement::Se2(z.plus(&n)),
+                info.clone(),
+            )
+        };
+    for j in 1..truth.len() {
+        graph
+            .edges
+            .push(measure(j - 1, j, &odo_noise, &odo_info, &mut rng));
+    }
+    let cell = |p: &Se2| {
+        let t = p.translation();
+        ((t.x / 5.0).round() as i64, (t.y / 5.0).round() as i64)
+    };
+    let mut cells: std::collections::HashMap<(i64, i64), Vec<usize>> = Default::default();
+    for (i, p) in truth.iter().enumerate() {
+        cells.entry(cell(p)).or_default().push(i);
+    }
+    let mut last = None;
+    for (i, p) in truth.iter().enumerate() {
+        if last.is_some_and(|l| i - l < options.loop_every) {
+            continue;
+        }
+        let (cx, cy) = cell(p);
+        let near = (-1..=1)
+            .flat_map(|dx| (-1..=1).map(move |dy| (cx + dx, cy + dy)))
+            .filter_map(|c| cells.get(&c))
+            .flatten()
+            .filter(|&&j| j + 200 < i)
+            .map(|&j| {
+                let d = truth[j].inverse().compose(p);
+                (d.translation().norm(), d.rotation().angle().abs(), j)
+            })
+            .filter(|&(d, a, _)| d < 2.0 && a < 0.3)
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some((_, _, j)) = near {
+            graph
+                .edges
+                .push(measure(j, i, &loop_noise, &loop_info, &mut rng));
+            last = Some(i);
+        }
+    }
+    (graph, truth)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,0 +1,229 @@
+//! The defaults from the starts users have: a drifted, edges-only car route under the robust
+//! methods, and a Manhattan world whose odometry-chained guess traps a local method.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
+
+use std::collections::BTreeMap;
+
+use nalgebra::DMatrix;
+use sextant_core::{LevenbergMarquardt, Options, Problem, Summary};
+use sextant_slam::graph::{PoseGraph, Vertex};
+use sextant_slam::init::{self, Initialization, initial_values};
+use sextant_slam::io;
+use sextant_slam::metrics::{Alignment, evaluate, matched};
+use sextant_slam::posegraph::{ErrorConvention, build_problem, solution};
+use sextant_slam::robust::{self, RobustMethod, Selection};
+use sextant_slam::synthetic::{CarOptions, ManhattanOptions, car_route, manhattan};
+
+fn lm(problem: &mut Problem) -> Result<Summary, sextant_core::Error> {
+    LevenbergMarquardt::new(Options {
+        num_threads: 1,
+        ..Options::default()
+    })
+    .optimize(problem)
+}
+
+/// The least-squares optimum from `start`, and its χ².
+fn least_squares(graph: &PoseGraph, start: &BTreeMap<u64, Vertex>) -> (BTreeMap<u64, Vertex>, f64) {
+    let mut built = build_problem(graph, start, ErrorConvention::G2o, "").unwrap();
+    let summary = lm(&mut built.problem).unwrap();
+    (solution(&built.problem, start).unwrap(), summary.final_chi2)
+}
+
+fn ate(a: &BTreeMap<u64, Vertex>, b: &BTreeMap<u64, Vertex>) -> f64 {
+    let (x, y) = matched(&io::trajectory(a), &io::trajectory(b));
+    evaluate(&x, &y, Alignment::Se2).unwrap().ate.rmse
+}
+
+/// A 1500-pose route on 40 m blocks whose odometry drifts by metres before its loops close,
+/// with its information divided by `overstated` (the standard sets carry the square root of
+/// their information: Olson's M3500 and City10000).
+fn drifting_route(sigma_theta: f64, overstated: f64) -> PoseGraph {
+    let (mut graph, _) = car_route(&CarOptions {
+        poses: 1500,
+        block: 40.0,
+        sigmas: [0.05, 0.02, sigma_theta],
+        seed: 3,
+        ..CarOptions::default()
+    });
+    for e in &mut graph.edges {
+        e.information /= overstated;
+    }
+    graph
+}
+
+fn solve(
+    graph: &PoseGraph,
+    start: &BTreeMap<u64, Vertex>,
+    method: RobustMethod,
+) -> BTreeMap<u64, Vertex> {
+    let solved = robust::solve(
+        graph,
+        start,
+        ErrorConvention::G2o,
+        "",
+        method,
+        Selection::LoopClosures,
+        lm,
+    )
+    .unwrap();
+    solution(&solved.problem.built.problem, start).unwrap()
+}
+
+#[test]
+fn auto_closes_the_loops_of_a_drifted_edges_only_route() {
+    let graph = drifting_route(0.01, 1.0);
+    assert!(graph.vertices.is_empty(), "an edges-only graph");
+    let start = initial_values(&graph, Initialization::File).unwrap();
+    let (optimum, _) = least_squares(&graph, &start);
+    assert!(ate(&start, &optimum) > 2.0, "the start has drifted");
+    let loops = graph.loop_closures().count();
+    assert!(loops > 20, "{loops} loop closures");
+    // One DCS solve from the start stays at the odometry: what `solve` has to undo.
+    let mut once = robust::build(
+        &graph,
+        &start,
+        ErrorConvention::G2o,
+        "",
+        RobustMethod::Dcs(1.0),
+        Selection::LoopClosures,
+    )
+    .unwrap();
+    once.optimize(lm).unwrap();
+    let stuck = solution(&once.built.problem, &start).unwrap();
+    assert!(ate(&stuck, &optimum) > 0.5, "a single solve is not stuck");
+    let off = ate(&solve(&graph, &start, RobustMethod::Auto), &optimum);
+    assert!(off < 0.05, "auto: {off} m off the least-squares optimum");
+}
+
+#[test]
+fn switchable_constraints_and_dcs_from_a_drifted_edges_only_route() {
+    let graph = drifting_route(0.02, 10.0);
+    let start = initial_values(&graph, Initialization::File).unwrap();
+    let (optimum, _) = least_squares(&graph, &start);
+    assert!(ate(&start, &optimum) > 2.0, "the start has drifted");
+    for method in [RobustMethod::Dcs(1.0), RobustMethod::Switchable(1.0)] {
+        let off = ate(&solve(&graph, &start, method), &optimum);
+        assert!(
+            off < 0.05,
+            "{method}: {off} m off the least-squares optimum"
+        );
+    }
+}
+
+#[test]
+fn auto_keeps_the_least_squares_optimum_of_a_clean_graph_and_drops_outliers() {
+    let (mut graph, _) = manhattan(&ManhattanOptions {
+        poses: 600,
+        ..ManhattanOptions::default()
+    });
+    let start = initial_values(&graph, Initialization::File).unwrap();
+    let (optimum, _) = least_squares(&graph, &start);
+    let solve = |graph: &PoseGraph| {
+        robust::solve(
+            graph,
+            &start,
+            ErrorConvention::G2o,
+            "",
+            RobustMethod::Auto,
+            Selection::LoopClosures,
+            lm,
+        )
+        .unwrap()
+    };
+
+    // The information is the noise's, so about 1 % of the true loop closures lie beyond the
+    // χ² 0.99 quantile and are left out: the result stays within centimetres.
+    let clean = solve(&graph);
+    let result = solution(&clean.problem.built.problem, &start).unwrap();
+    let off = ate(&result, &optimum);
+    assert!(off < 0.05, "auto moved a clean graph by {off} m");
+    let dropped = clean.problem.rejected(&graph).unwrap().len();
+    let loops = graph.loop_closures().count();
+    assert!(
+        dropped * 50 <= loops,
+        "{dropped} of {loops} true loop closures dropped"
+    );
+    // 30 false loop closures between random poses
+    let edges = graph.edges.len();
+    let template = graph.edges[graph.loop_closures().count().min(1)].clone();
+    for k in 0..30u64 {
+        let mut e = template.clone();
+        e.from = (k * 37) % 550;
+        e.to = e.from + 20 + (k * 13) % 30;
+        graph.edges.push(e);
+    }
+    let spoiled = solve(&graph);
+    let result = solution(&spoiled.problem.built.problem, &start).unwrap();
+    let off = ate(&result, &optimum);
+    assert!(off < 0.05, "{off} m off with 30 outliers");
+    let rejected = spoiled.problem.rejected(&graph).unwrap();
+    let false_negatives = rejected.iter().filter(|&&i| i < edges).count();
+    assert!(
+        false_negatives * 50 <= loops,
+        "{false_negatives} true edges rejected"
+    );
+    let caught = rejected.iter().filter(|&&i| i >= edges).count();
+    assert!(caught >= 28, "{caught} of 30 outliers rejected");
+}
+
+#[test]
+fn init_auto_escapes_the_minimum_an_odometry_guess_traps_lm_in() {
+    // The rotations are 20x noisier than their information says, as in Olson's M3500
+    // variants: the chained guess is far off and local methods may stop in a poor minimum.
+    // Auto is never worse than the file's guess, and on some seeds far better.
+    let info = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![
+        1.0 / 0.03f64.powi(2),
+        1.0 / 0.03f64.powi(2),
+        1.0 / 0.01f64.powi(2),
+    ]));
+    let mut escaped = 0;
+    for seed in 1..=4 {
+        let (mut graph, truth) = manhattan(&ManhattanOptions {
+            poses: 800,
+            sigmas: [0.03, 0.03, 0.2],
+            seed,
+            ..ManhattanOptions::default()
+        });
+        for e in &mut graph.edges {
+            e.information = info.clone();
+        }
+        let file = initial_values(&graph, Initialization::File).unwrap();
+        let chosen = init::auto(&graph, ErrorConvention::G2o).unwrap();
+        assert_eq!(chosen.how, Initialization::Chordal, "seed {seed}");
+        assert!(chosen.chordal_chi2.unwrap() < chosen.file_chi2);
+        let (from_file, chi2_file) = least_squares(&graph, &file);
+        let (from_auto, chi2_auto) = least_squares(&graph, &chosen.values);
+        assert!(
+            chi2_auto <= chi2_file * (1.0 + 1e-6),
+            "seed {seed}: auto χ² {chi2_auto} against the file's {chi2_file}"
+        );
+        if chi2_auto < 0.5 * chi2_file {
+            escaped += 1;
+            let truth: BTreeMap<u64, Vertex> = truth
+                .iter()
+                .enumerate()
+                .map(|(i, x)| (i as u64, Vertex::Se2(*x)))
+                .collect();
+            assert!(ate(&from_auto, &truth) < ate(&from_file, &truth));
+        }
+    }
+    assert!(
+        escaped > 0,
+        "no seed trapped the file's guess: the test shows nothing"
+    );
+}
+
+#[test]
+fn init_auto_keeps_a_guess_that_already_fits() {
+    let (graph, _) = manhattan(&ManhattanOptions {
+        poses: 300,
+        ..ManhattanOptions::default()
+    });
+    let start = initial_values(&graph, Initialization::File).unwrap();
+    let (optimum, _) = least_squares(&graph, &start);
+    let mut solved = graph.clone();
+    solved.vertices = optimum;
+    let chosen = init::auto(&solved, ErrorConvention::G2o).unwrap();
+    assert_eq!(chosen.how, Initialization::File);
+    assert!(chosen.chordal_chi2.is_none(), "the relaxation was computed");
+}
