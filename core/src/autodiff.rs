@@ -5,7 +5,7 @@ use core::marker::PhantomData;
 
 use nalgebra::{SMatrix, SVector};
 use num_dual::DualSVec64;
-use sextant_manifolds::{Manifold, Real, TangentVector};
+use sextant_manifolds::{Manifold, Real};
 
 use crate::error::Error;
 use crate::factor::{Factor, short_type_name};
@@ -27,8 +27,19 @@ pub trait VarTuple: Clone + Send + Sync + 'static {
     fn total_dim(&self) -> usize;
     /// The tuple over `T` (no derivative parts).
     fn lift<T: Real>(&self) -> Self::Alias<T>;
-    /// Each variable xᵢ ⊕ δᵢ over dual numbers, δᵢ the slice of `delta` for its coordinates.
-    fn perturb<const N: usize>(&self, delta: &SVector<Dual<N>, N>) -> Self::Alias<Dual<N>>;
+    /// Each variable xᵢ ⊕ δᵢ at δ = 0 over dual numbers: the value xᵢ, and derivative the ⊕
+    /// Jacobian at 0 in the lanes of δᵢ (the variables' tangent coordinates in order), zero
+    /// in the others ([`Manifold::lift_linearised`]).
+    fn seed<const N: usize>(&self) -> Self::Alias<Dual<N>>;
+}
+
+/// The dual number of value `re` whose derivative is `row` in lanes `start..start + row.len()`
+/// and zero elsewhere.
+#[inline(always)]
+fn lane<const N: usize>(re: f64, start: usize, row: &[f64]) -> Dual<N> {
+    let mut eps = SVector::<f64, N>::zeros();
+    eps.as_mut_slice()[start..start + row.len()].copy_from_slice(row);
+    Dual::new(re, num_dual::Derivative::some(eps))
 }
 
 macro_rules! var_tuple {
@@ -45,17 +56,13 @@ macro_rules! var_tuple {
             fn lift<U: Real>(&self) -> Self::Alias<U> {
                 ($(self.$i.cast::<U>(),)+)
             }
-            fn perturb<const N: usize>(&self, delta: &SVector<Dual<N>, N>) -> Self::Alias<Dual<N>> {
-                let d = delta.as_slice();
+            fn seed<const N: usize>(&self) -> Self::Alias<Dual<N>> {
                 let dims = [$(self.$i.dim()),+];
                 let mut starts = [0usize; $len + 1];
                 for k in 0..$len {
                     starts[k + 1] = starts[k] + dims[k];
                 }
-                ($({
-                    let step = <<$T::Alias<Dual<N>> as Manifold>::Tangent as TangentVector<Dual<N>>>::from_slice(&d[starts[$i]..starts[$i + 1]]);
-                    self.$i.cast::<Dual<N>>().plus(&step)
-                },)+)
+                ($(self.$i.lift_linearised(|re, row| lane::<N>(re, starts[$i], row)),)+)
             }
         }
     };
@@ -143,12 +150,7 @@ impl<R: Residual<IN, OUT>, const IN: usize, const OUT: usize> AutoDiff<R, IN, OU
     /// The residual and Jacobian by dual numbers, ignoring any analytic Jacobian (for checks
     /// and benchmarks).
     pub fn dual_jacobian(&self, vars: &R::Vars) -> (SVector<f64, OUT>, SMatrix<f64, OUT, IN>) {
-        let mut seed: SVector<Dual<IN>, IN> = SVector::from_element(Dual::<IN>::from_re(0.0));
-        for (i, s) in seed.iter_mut().enumerate() {
-            s.eps =
-                num_dual::Derivative::derivative_generic(nalgebra::Const::<IN>, nalgebra::U1, i);
-        }
-        let out = self.residual.residual(vars.perturb(&seed));
+        let out = self.residual.residual(vars.seed::<IN>());
         let mut r = SVector::<f64, OUT>::zeros();
         let mut j = SMatrix::<f64, OUT, IN>::zeros();
         for (row, v) in out.iter().enumerate() {

@@ -106,6 +106,33 @@ pub trait Manifold: Clone + Debug + Send + Sync + 'static {
     /// the identity for vector spaces, J_r⁻¹(self ⊖ other) for Lie groups (Ceres' `Manifold`
     /// asks for the same, as `MinusJacobian`).
     fn minus_jacobian(&self, other: &Self, out: &mut [Self::Scalar]);
+    /// The point over `U` whose every stored coordinate s is `lift(s, ∂s(self ⊕ δ)/∂δ|₀)`, the
+    /// derivative being a row of `dim()` numbers.
+    ///
+    /// With `lift` making a dual number of value s and that derivative (placed in the lanes
+    /// of this variable's δ), the result is self ⊕ δ over dual numbers at δ = 0, its
+    /// derivative the ⊕ Jacobian at 0 computed in plain arithmetic: this is how
+    /// `sextant_core::AutoDiff` seeds its variables. The default evaluates ⊕ in `U`, with
+    /// each δₖ lifted from 0 and the unit row eₖ; the groups here override it with the
+    /// Jacobian written out, which spares the dual arithmetic of Exp and a product.
+    fn lift_linearised<U: Real>(
+        &self,
+        mut lift: impl FnMut(Self::Scalar, &[Self::Scalar]) -> U,
+    ) -> Self::Alias<U> {
+        let n = self.dim();
+        let (zero, one) = (lit::<Self::Scalar>(0.0), lit::<Self::Scalar>(1.0));
+        let mut row = vec![zero; n];
+        let delta: Vec<U> = (0..n)
+            .map(|k| {
+                row[k] = one;
+                let d = lift(zero, &row);
+                row[k] = zero;
+                d
+            })
+            .collect();
+        let step = <<Self::Alias<U> as Manifold>::Tangent as TangentVector<U>>::from_slice(&delta);
+        self.cast::<U>().plus(&step)
+    }
     /// The point with its storage projected back onto the manifold after rounding drift (the
     /// unit complex number of SO(2), the unit quaternion of SO(3)); the identity elsewhere.
     ///
@@ -159,6 +186,17 @@ impl<T: Real, const N: usize> Manifold for SVector<T, N> {
     fn minus_jacobian(&self, _other: &Self, out: &mut [T]) {
         write_identity(N, out);
     }
+    /// x + δ: coordinate i has the unit row eᵢ.
+    #[inline]
+    fn lift_linearised<U: Real>(&self, mut lift: impl FnMut(T, &[T]) -> U) -> SVector<U, N> {
+        let mut row = [T::zero(); N];
+        SVector::from_fn(|i, _| {
+            row[i] = T::one();
+            let v = lift(self[i], &row);
+            row[i] = T::zero();
+            v
+        })
+    }
 }
 
 /// The Euclidean space Rⁿ with a dimension chosen at run time (`DIM` is `None`).
@@ -191,5 +229,15 @@ impl<T: Real> Manifold for DVector<T> {
     }
     fn minus_jacobian(&self, _other: &Self, out: &mut [T]) {
         write_identity(self.len(), out);
+    }
+    /// x + δ: coordinate i has the unit row eᵢ.
+    fn lift_linearised<U: Real>(&self, mut lift: impl FnMut(T, &[T]) -> U) -> DVector<U> {
+        let mut row = vec![T::zero(); self.len()];
+        DVector::from_fn(self.len(), |i, _| {
+            row[i] = T::one();
+            let v = lift(self[i], &row);
+            row[i] = T::zero();
+            v
+        })
     }
 }

@@ -101,6 +101,17 @@ impl<T: Real> Manifold for Se2<T> {
             translation: self.translation,
         }
     }
+    /// x ⊕ (ρ, θ) = (R Exp(θ), t + R V(θ) ρ) and V(0) = I, ∂V/∂θ ρ = 0 at ρ = 0 (Solà et al.
+    /// 2018, eq. 156): (cos, sin) move by (−sin, cos) θ and t by R ρ.
+    #[inline]
+    fn lift_linearised<U: Real>(&self, mut lift: impl FnMut(T, &[T]) -> U) -> Se2<U> {
+        let (c, s, z) = (self.rotation.cos(), self.rotation.sin(), T::zero());
+        let t = &self.translation;
+        Se2 {
+            rotation: So2::from_cos_sin_unchecked(lift(c, &[z, z, -s]), lift(s, &[z, z, c])),
+            translation: Vector2::new(lift(t.x, &[c, -s, z]), lift(t.y, &[s, c, z])),
+        }
+    }
 }
 
 impl<T: Real> LieGroup for Se2<T> {

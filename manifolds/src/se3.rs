@@ -110,6 +110,23 @@ impl<T: Real> Manifold for Se3<T> {
             translation: self.translation,
         }
     }
+    /// x ⊕ (ρ, φ) = (R Exp(φ), t + R J_l(φ) ρ) and J_l(0) = I: the translation moves by R ρ,
+    /// the quaternion as on SO(3) ([`So3::lift_quaternion`]).
+    #[inline]
+    fn lift_linearised<U: Real>(&self, mut lift: impl FnMut(T, &[T]) -> U) -> Se3<U> {
+        let r = self.rotation.matrix();
+        let z = T::zero();
+        let t = &self.translation;
+        let translation = Vector3::new(
+            lift(t.x, &[r.m11, r.m12, r.m13, z, z, z]),
+            lift(t.y, &[r.m21, r.m22, r.m23, z, z, z]),
+            lift(t.z, &[r.m31, r.m32, r.m33, z, z, z]),
+        );
+        Se3 {
+            rotation: self.rotation.lift_quaternion::<U, 6>(3, &mut lift),
+            translation,
+        }
+    }
 }
 
 impl<T: Real> LieGroup for Se3<T> {

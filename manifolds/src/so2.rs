@@ -33,6 +33,12 @@ impl<T: Real> So2<T> {
         })
     }
 
+    /// The rotation stored as (cos, sin) as given, for callers that keep it unit.
+    #[inline]
+    pub(crate) fn from_cos_sin_unchecked(cos: T, sin: T) -> Self {
+        Self { cos, sin }
+    }
+
     /// The angle θ ∈ (−π, π].
     #[inline]
     pub fn angle(&self) -> T {
@@ -93,6 +99,11 @@ impl<T: Real> Manifold for So2<T> {
     }
     fn renormalised(self) -> Self {
         Self::try_from_cos_sin(self.cos, self.sin).unwrap_or(self)
+    }
+    /// (cos, sin) of θ + δ moves by (−sin θ, cos θ) δ.
+    #[inline]
+    fn lift_linearised<U: Real>(&self, mut lift: impl FnMut(T, &[T]) -> U) -> So2<U> {
+        So2::from_cos_sin_unchecked(lift(self.cos, &[-self.sin]), lift(self.sin, &[self.cos]))
     }
 }
 

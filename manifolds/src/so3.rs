@@ -85,6 +85,35 @@ impl<T: Real> So3<T> {
     }
 }
 
+impl<T: Real> So3<T> {
+    /// The quaternion of self ⊕ φ to first order in φ, lifted coordinate by coordinate:
+    /// q ⊗ Exp(φ) = q ⊗ (1, φ/2) + O(φ²) (Solà et al. 2018, eq. 101), whose derivative is
+    /// ½ q ⊗ (0, eₖ) for φₖ, that is ∂w/∂φ = −vᵀ/2 and ∂v/∂φ = (w I + v^)/2. Each row is
+    /// padded with `offset` zeros before and `N − offset − 3` after, for SE(3)'s tangent.
+    #[inline]
+    pub(crate) fn lift_quaternion<U: Real, const N: usize>(
+        &self,
+        offset: usize,
+        lift: &mut impl FnMut(T, &[T]) -> U,
+    ) -> So3<U> {
+        let c = &self.q.as_ref().coords;
+        let h = lit::<T>(0.5);
+        let (x, y, z, w) = (c.x * h, c.y * h, c.z * h, c.w * h);
+        let mut coordinate = |value: T, d: [T; 3]| {
+            let mut row = [T::zero(); N];
+            row[offset..offset + 3].copy_from_slice(&d);
+            lift(value, &row)
+        };
+        let qw = coordinate(c.w, [-x, -y, -z]);
+        let qx = coordinate(c.x, [w, -z, y]);
+        let qy = coordinate(c.y, [z, w, -x]);
+        let qz = coordinate(c.z, [-y, x, w]);
+        So3 {
+            q: UnitQuaternion::new_unchecked(Quaternion::new(qw, qx, qy, qz)),
+        }
+    }
+}
+
 impl<T: Real> Manifold for So3<T> {
     lie_manifold!(So3, 3);
 
@@ -99,6 +128,10 @@ impl<T: Real> Manifold for So3<T> {
         Self {
             q: UnitQuaternion::new_normalize(self.q.into_inner()),
         }
+    }
+    #[inline]
+    fn lift_linearised<U: Real>(&self, mut lift: impl FnMut(T, &[T]) -> U) -> So3<U> {
+        self.lift_quaternion::<U, 3>(0, &mut lift)
     }
 }
 
