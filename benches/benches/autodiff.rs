@@ -17,6 +17,9 @@
 //! | `gyroscope` | `Gyroscope` | its Jacobian by hand, below |
 //!
 //! The BAL (Snavely) reprojection row joins when `sextant_factors::camera` lands.
+//!
+//! For instruction counts, `SEXTANT_AUTODIFF_COUNT=row:side:n` runs one side of one row n
+//! times and nothing else (see `count_only`).
 
 use std::time::Duration;
 
@@ -80,22 +83,38 @@ impl Residual<12, 6> for G2oBetween<Se3> {
 /// is the model's own, so the two sides of a row differ only in how J is found.
 struct ByHand<R>(R);
 
-impl Residual<3, 2> for ByHand<LandmarkRangeBearing> {
+/// [`LandmarkRangeBearing`] with its Jacobian by hand, keeping the measured direction
+/// (cos β, sin β) as the model does, so that neither side pays a trigonometric function for it.
+struct RangeBearingByHand {
+    model: LandmarkRangeBearing,
+    direction: Vector2<f64>,
+}
+
+impl RangeBearingByHand {
+    fn new(model: LandmarkRangeBearing) -> Self {
+        let (s, c) = model.bearing().sin_cos();
+        Self {
+            model,
+            direction: Vector2::new(c, s),
+        }
+    }
+}
+
+impl Residual<3, 2> for RangeBearingByHand {
     type Vars = (Se2,);
     fn residual<T: Real>(&self, vars: (Se2<T>,)) -> SVector<T, 2> {
-        self.0.residual(vars)
+        self.model.residual(vars)
     }
     /// With p = x⁻¹ l and x ⊕ τ = (R Exp(θ), t + R ρ): p(τ) = Exp(−θ)(p − ρ), so
     /// ∂p/∂τ = [−I, (p_y, −p_x)]; ∂‖p‖/∂p = pᵀ/‖p‖ and ∂ atan2(p_y, p_x)/∂p = (−p_y, p_x)/‖p‖².
     fn analytic(&self, (x,): &(Se2,)) -> Option<(SVector<f64, 2>, SMatrix<f64, 2, 3>)> {
-        let p = x.inverse().act(self.0.landmark());
-        let r = p.norm();
-        let angle = p.y.atan2(p.x) - self.0.bearing();
-        // wrap to (−π, π] as the model's atan2 of cross and dot products does
-        let wrapped = angle.sin().atan2(angle.cos());
-        let (r2, range) = (r * r, r - self.0.range());
+        let p = x.inverse().act(self.model.landmark());
+        let z = &self.direction;
+        let r2 = p.norm_squared();
+        let r = r2.sqrt();
+        let bearing = (z.x * p.y - z.y * p.x).atan2(z.x * p.x + z.y * p.y);
         let j = Matrix2x3::new(-p.x / r, -p.y / r, 0.0, p.y / r2, -p.x / r2, -1.0);
-        Some((Vector2::new(range, wrapped), j))
+        Some((Vector2::new(r - self.model.range(), bearing), j))
     }
 }
 
@@ -196,6 +215,10 @@ fn compare(
     analytic: &dyn Factor,
     vars: &[&dyn Variable],
 ) {
+    if let Ok(request) = std::env::var("SEXTANT_AUTODIFF_COUNT") {
+        count_only(&request, name, autodiff, analytic, vars);
+        return;
+    }
     let difference = max_difference(autodiff, analytic, vars);
     assert!(
         difference < 1e-8,
@@ -222,6 +245,28 @@ fn compare(
         ratio,
         difference,
     });
+}
+
+/// With `SEXTANT_AUTODIFF_COUNT=row:side:n` (side `autodiff` or `analytic`), the bench only
+/// evaluates that side of that row n times, for instruction counts that do not depend on the
+/// machine's load: `valgrind --tool=callgrind` at two n, difference over the difference of n.
+fn count_only(
+    request: &str,
+    name: &str,
+    autodiff: &dyn Factor,
+    analytic: &dyn Factor,
+    vars: &[&dyn Variable],
+) {
+    let mut parts = request.split(':');
+    let (row, side, n) = (parts.next(), parts.next(), parts.next());
+    let n: u32 = n.and_then(|n| n.parse().ok()).unwrap_or(0);
+    let f = match side {
+        _ if row != Some(name) => return,
+        Some("autodiff") => autodiff,
+        Some("analytic") => analytic,
+        _ => return,
+    };
+    sextant_benches::timing::time_batch(f, vars, n);
 }
 
 /// Two SE(2) poses and a measurement near their relative motion.
@@ -273,7 +318,7 @@ fn evaluations(c: &mut Criterion) {
     let x = Se2::new(1.0, -0.5, 2.5);
     let model = || LandmarkRangeBearing::new(Vector2::new(4.0, 3.0), 5.2, -2.0);
     let ad = AutoDiff::new([X(0)], model());
-    let an = AutoDiff::new([X(0)], ByHand(model()));
+    let an = AutoDiff::new([X(0)], RangeBearingByHand::new(model()));
     compare(c, &mut rows, "range_bearing_2d", &ad, &an, &[&x]);
 
     let (a, b) = (Se2::new(1.0, 2.0, 0.7), Se2::new(1.3, 2.25, 0.78));

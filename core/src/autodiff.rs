@@ -1,5 +1,29 @@
 //! Residuals written once, generically over the scalar, and differentiated by forward-mode
 //! dual numbers (`num-dual`).
+//!
+//! # What the dual path costs, and why it is built this way
+//! Measured with `cargo bench -p sextant-benches --bench autodiff` (autodiff against the
+//! analytic Jacobian of the same residual, in the same run; instruction counts from
+//! callgrind, which do not depend on the machine's load):
+//!
+//! - **Seeding through the ⊕ Jacobian at 0** ([`VarTuple::seed`],
+//!   [`Manifold::lift_linearised`]): each variable's stored coordinates become dual numbers
+//!   whose derivative is ∂(x ⊕ δ)/∂δ at 0, computed in `f64`. The former `x.cast().plus(δ)`
+//!   ran Exp (its series branch) and a product in `IN`-wide duals; that was most of the cost
+//!   (SE(3) between in the Lie chart: 20× the analytic time before, see below).
+//! - **First-order rules for the group primitives** (`sextant_manifolds::Real::FIRST_ORDER`):
+//!   for first-order duals, Exp, Log, the quaternion product and rotation and the SE(2)
+//!   product and inverse compute their value in `f64` and the derivative parts as J · ∂x, J the
+//!   primitive's Jacobian, instead of replaying their scalar code in duals. A user's residual
+//!   written for `T: Real` gets this without change.
+//! - **num-dual's `DualVec` is kept.** Its derivative is an `Option` (`None` for constants such
+//!   as `lit` and the measurement), so products with constants skip their lanes; after the two
+//!   changes above the remaining cost is the lane arithmetic of the first-order rules (SSE2,
+//!   two lanes per instruction on the default target), not the branch on the `Option`, and a
+//!   branch-free jet would have to carry zero lanes for every constant.
+//! - **No per-variable lanes.** [`Factor::evaluate`] is not told which variables the problem
+//!   holds constant, so every variable gets its lanes; the zero lanes of a constant are the
+//!   price of one code path.
 
 use core::marker::PhantomData;
 
@@ -95,10 +119,11 @@ var_tuple!(6; A 0, B 1, C 2, D 3, E 4, F 5);
 /// let factor = AutoDiff::new([X(0), L(0)], Seen { z: Vector2::new(1.0, 2.0) });
 /// ```
 ///
-/// The residual is differentiated with [`Dual<IN>`] numbers, every variable perturbed at once
-/// through ⊕. Written through the Lie-group operations that costs about 6× an analytic
-/// Jacobian on SE(2) and 15× on SE(3) (`cargo bench -p sextant-benches --bench core`): each
-/// scalar operation carries an `IN`-wide derivative. For speed-critical factors provide
+/// The residual is differentiated with [`Dual<IN>`] numbers, every variable seeded at once
+/// with its ⊕ Jacobian at 0 (see the [module documentation](self) for what that costs against
+/// an analytic Jacobian, `cargo bench -p sextant-benches --bench autodiff`): each scalar
+/// operation carries an `IN`-wide derivative, except in the group primitives, which apply
+/// their own Jacobians. For the most speed-critical factors provide
 /// [`analytic`](Residual::analytic), as `sextant_factors::Between` does.
 pub trait Residual<const IN: usize, const OUT: usize>: Send + Sync + 'static {
     /// The variable types, in key order.

@@ -1,13 +1,16 @@
 //! The scalar bound shared by every type in this crate, and the series that keep the
 //! trigonometric coefficients of the Lie-group formulas exact near zero.
 
-use nalgebra::RealField;
+use nalgebra::{Const, RealField, SMatrix};
+use num_dual::{Derivative, Dual, Dual2, Dual2Vec, Dual3, DualVec, HyperDual, HyperDualVec};
 
 /// The scalar type of every manifold in sextant.
 ///
-/// It is implemented for `f64`, `f32` and for every dual number of `num-dual` (they implement
-/// nalgebra's [`RealField`]), so one generic function serves evaluation and automatic
-/// differentiation alike. Generic user code writes the bound as
+/// It is implemented for `f64`, `f32` and for num-dual's dual numbers of fixed size over
+/// them (`Dual`, `DualVec` with a `Const` dimension, `Dual2`, `Dual2Vec`, `Dual3`,
+/// `HyperDual`, `HyperDualVec`), which implement nalgebra's [`RealField`], so one generic
+/// function serves evaluation and automatic differentiation alike. Generic user code writes
+/// the bound as
 ///
 /// ```
 /// use sextant_manifolds::{Real, Se2, LieGroup};
@@ -20,9 +23,108 @@ use nalgebra::RealField;
 ///
 /// Comparisons (`<`, `>`) on dual numbers compare their real parts, which is what the
 /// small-angle branches below rely on.
-pub trait Real: RealField + Copy + Send + Sync + 'static {}
+///
+/// # First-order dual numbers
+/// For the first-order dual numbers over `f64` (`Dual<f64>`, `DualVec<f64, Const<N>>`, the
+/// scalar of `sextant_core::AutoDiff`) [`FIRST_ORDER`](Real::FIRST_ORDER) is true and the
+/// group operations whose dual arithmetic is costly (Exp, Log, quaternion products and
+/// rotations) compute their value in `f64` and the derivative parts by the chain rule through
+/// their Jacobian ([`push_forward`](Real::push_forward)), the forward-mode rule of each
+/// primitive instead of a replay of its scalar code in duals. Both give the same derivative
+/// to rounding; for second-order duals only the replay is exact, so they keep it.
+pub trait Real: RealField + Copy + Send + Sync + 'static {
+    /// Whether this is a first-order dual number over `f64`, for which
+    /// [`push_forward`](Real::push_forward) is the chain rule.
+    const FIRST_ORDER: bool = false;
 
-impl<T: RealField + Copy + Send + Sync + 'static> Real for T {}
+    /// y = f(x) over this scalar from f's value `value` and Jacobian `jacobian` (∂yₒ/∂xᵢ at
+    /// the real parts of x): each yₒ has the value `value[o]` and the derivative
+    /// Σᵢ J[o, i] ∂xᵢ. Only meaningful when [`FIRST_ORDER`](Real::FIRST_ORDER); otherwise
+    /// (the default) the values without derivative.
+    #[inline]
+    fn push_forward<const I: usize, const O: usize>(
+        inputs: [&Self; I],
+        value: [f64; O],
+        jacobian: &SMatrix<f64, O, I>,
+    ) -> [Self; O] {
+        let _ = (inputs, jacobian);
+        value.map(lit)
+    }
+}
+
+impl Real for f64 {}
+impl Real for f32 {}
+
+/// A scalar dual number: the derivative is one number.
+impl Real for Dual<f64> {
+    const FIRST_ORDER: bool = true;
+    #[inline]
+    fn push_forward<const I: usize, const O: usize>(
+        inputs: [&Self; I],
+        value: [f64; O],
+        jacobian: &SMatrix<f64, O, I>,
+    ) -> [Self; O] {
+        let eps = SMatrix::<f64, I, 1>::from_fn(|i, _| inputs[i].eps);
+        let d = jacobian * eps;
+        core::array::from_fn(|o| Dual::new(value[o], d[o]))
+    }
+}
+
+/// num-dual stores the derivative as an `Option` (`None` for constants): inputs without one
+/// are skipped, and the outputs' derivatives are built by rank-one updates, one per input
+/// and nonzero Jacobian entry.
+impl<const N: usize> Real for DualVec<f64, Const<N>> {
+    const FIRST_ORDER: bool = true;
+    #[inline]
+    fn push_forward<const I: usize, const O: usize>(
+        inputs: [&Self; I],
+        value: [f64; O],
+        jacobian: &SMatrix<f64, O, I>,
+    ) -> [Self; O] {
+        let mut acc = [SMatrix::<f64, N, 1>::zeros(); O];
+        let mut any = false;
+        for (i, x) in inputs.iter().enumerate() {
+            if let Some(e) = x.eps.0.as_ref() {
+                any = true;
+                for (o, a) in acc.iter_mut().enumerate() {
+                    // The Jacobians of the group products are sparse: a zero costs a
+                    // comparison instead of N multiply-adds.
+                    let j = jacobian[(o, i)];
+                    if j != 0.0 {
+                        *a += e * j;
+                    }
+                }
+            }
+        }
+        core::array::from_fn(|o| {
+            let eps = if any {
+                Derivative::some(acc[o])
+            } else {
+                Derivative::none()
+            };
+            DualVec::new(value[o], eps)
+        })
+    }
+}
+
+impl Real for Dual<f32> {}
+impl<const N: usize> Real for DualVec<f32, Const<N>> {}
+impl Real for Dual2<f64> {}
+impl Real for Dual2<f32> {}
+impl<const N: usize> Real for Dual2Vec<f64, Const<N>> {}
+impl<const N: usize> Real for Dual2Vec<f32, Const<N>> {}
+impl Real for Dual3<f64> {}
+impl Real for Dual3<f32> {}
+impl Real for HyperDual<f64> {}
+impl Real for HyperDual<f32> {}
+impl<const M: usize, const N: usize> Real for HyperDualVec<f64, Const<M>, Const<N>> {}
+impl<const M: usize, const N: usize> Real for HyperDualVec<f32, Const<M>, Const<N>> {}
+
+/// The real parts of `x`.
+#[inline(always)]
+pub(crate) fn reals<T: Real, const I: usize>(x: [&T; I]) -> [f64; I] {
+    x.map(|v| real_part(*v))
+}
 
 /// Lifts an `f64` constant into the scalar type `T` (a dual number gets zero derivative).
 #[inline(always)]

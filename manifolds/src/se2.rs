@@ -1,10 +1,13 @@
 //! SE(2), planar rigid motions.
 
-use nalgebra::{Isometry2, Matrix2, Matrix2x3, Matrix3, Translation2, Vector2, Vector3};
+use nalgebra::{
+    Isometry2, Matrix2, Matrix2x3, Matrix2x4, Matrix3, Matrix3x4, Matrix4x3, SMatrix, Translation2,
+    Vector2, Vector3,
+};
 
 use crate::lie::{LieGroup, lie_manifold};
 use crate::manifold::{Manifold, cast_scalar};
-use crate::real::{Real, RotationCoeffs, lit};
+use crate::real::{Real, RotationCoeffs, lit, reals};
 use crate::so2::{So2, rotate_perp};
 
 /// A planar rigid motion x = (R, t): p ↦ R p + t.
@@ -86,6 +89,87 @@ fn jr_block<T: Real>(theta: T, k: &RotationCoeffs<T>) -> Matrix2<T> {
     Matrix2::new(k.a, tb, -tb, k.a)
 }
 
+impl<T: Real> Se2<T> {
+    /// Exp over first-order duals: the storage (cos, sin, t) of Exp(τ) in f64, and
+    /// Exp(τ + dτ) = Exp(τ) ⊕ J_r(τ) dτ (Solà et al. 2018, eq. 163), so ∂(cos, sin, t)/∂τ is
+    /// the ⊕ rows of [`Manifold::lift_linearised`] at Exp(τ) times J_r(τ).
+    fn exp_first_order(tau: &Vector3<T>) -> Self {
+        let x = [&tau.x, &tau.y, &tau.z];
+        let v = Vector3::from(reals(x));
+        let e = Se2::<f64>::exp(&v);
+        let (c, s) = (e.rotation.cos(), e.rotation.sin());
+        let plus = Matrix4x3::new(0.0, 0.0, -s, 0.0, 0.0, c, c, -s, 0.0, s, c, 0.0);
+        let j = plus * Se2::<f64>::right_jacobian(&v);
+        let t = &e.translation;
+        let [c, s, tx, ty] = T::push_forward(x, [c, s, t.x, t.y], &j);
+        Se2 {
+            rotation: So2::from_cos_sin_unchecked(c, s),
+            translation: Vector2::new(tx, ty),
+        }
+    }
+
+    /// The product over first-order duals: with x = (c₁, s₁, t₁) and y = (c₂, s₂, t₂),
+    /// x ∘ y = (c₁c₂ − s₁s₂, s₁c₂ + c₁s₂, t₁ + R₁ t₂), bilinear, so its Jacobian is read off.
+    fn compose_first_order(&self, o: &Self) -> Self {
+        let ([c1, s1], [c2, s2]) = (self.rotation.parts(), o.rotation.parts());
+        let (t1, t2) = (&self.translation, &o.translation);
+        let x = [c1, s1, &t1.x, &t1.y, c2, s2, &t2.x, &t2.y];
+        let [c1, s1, x1, y1, c2, s2, x2, y2] = reals(x);
+        #[rustfmt::skip]
+        let j = SMatrix::<f64, 4, 8>::from_row_slice(&[
+            c2, -s2, 0.0, 0.0, c1, -s1, 0.0, 0.0,
+            s2, c2, 0.0, 0.0, s1, c1, 0.0, 0.0,
+            x2, -y2, 1.0, 0.0, 0.0, 0.0, c1, -s1,
+            y2, x2, 0.0, 1.0, 0.0, 0.0, s1, c1,
+        ]);
+        let value = [
+            c1 * c2 - s1 * s2,
+            s1 * c2 + c1 * s2,
+            x1 + c1 * x2 - s1 * y2,
+            y1 + s1 * x2 + c1 * y2,
+        ];
+        let [c, s, tx, ty] = T::push_forward(x, value, &j);
+        Se2 {
+            rotation: So2::from_cos_sin_unchecked(c, s),
+            translation: Vector2::new(tx, ty),
+        }
+    }
+
+    /// The inverse over first-order duals: (c, −s) directly, and the translation
+    /// −Rᵀt = (−c x − s y, s x − c y) with its Jacobian read off.
+    fn inverse_first_order(&self) -> Self {
+        let [c, s] = self.rotation.parts();
+        let t = &self.translation;
+        let x = [c, s, &t.x, &t.y];
+        let [cr, sr, tx, ty] = reals(x);
+        #[rustfmt::skip]
+        let j = Matrix2x4::new(
+            -tx, -ty, -cr, -sr,
+            -ty, tx, sr, -cr,
+        );
+        let [u, v] = T::push_forward(x, [-cr * tx - sr * ty, sr * tx - cr * ty], &j);
+        Se2 {
+            rotation: So2::from_cos_sin_unchecked(*c, -*s),
+            translation: Vector2::new(u, v),
+        }
+    }
+
+    /// Log over first-order duals: the storage derivative (dc, ds, dt) moves x by the tangent
+    /// dξ = (Rᵀ dt, (c ds − s dc)/(c² + s²)) (the derivative of atan2), and
+    /// ∂Log(x ⊕ dξ)/∂dξ = J_r⁻¹(Log x).
+    fn log_first_order(&self) -> Vector3<T> {
+        let t = &self.translation;
+        let [c, s] = self.rotation.parts();
+        let x = [c, s, &t.x, &t.y];
+        let [c, s, tx, ty] = reals(x);
+        let tau = Se2::from_parts(So2::from_cos_sin_unchecked(c, s), Vector2::new(tx, ty)).log();
+        let r2 = c * c + s * s;
+        let d = Matrix3x4::new(0.0, 0.0, c, s, 0.0, 0.0, -s, c, -s / r2, c / r2, 0.0, 0.0);
+        let j = Se2::<f64>::right_jacobian_inverse(&tau) * d;
+        Vector3::from(T::push_forward(x, tau.into(), &j))
+    }
+}
+
 impl<T: Real> Manifold for Se2<T> {
     lie_manifold!(Se2, 3);
 
@@ -129,6 +213,9 @@ impl<T: Real> LieGroup for Se2<T> {
     }
     #[inline]
     fn compose(&self, o: &Self) -> Self {
+        if T::FIRST_ORDER {
+            return self.compose_first_order(o);
+        }
         Self {
             rotation: self.rotation.compose(&o.rotation),
             translation: self.translation + self.rotation.rotate(&o.translation),
@@ -136,12 +223,18 @@ impl<T: Real> LieGroup for Se2<T> {
     }
     #[inline]
     fn inverse(&self) -> Self {
+        if T::FIRST_ORDER {
+            return self.inverse_first_order();
+        }
         Self {
             rotation: self.rotation.inverse(),
             translation: -self.rotation.inverse_rotate(&self.translation),
         }
     }
     fn exp(tau: &Vector3<T>) -> Self {
+        if T::FIRST_ORDER {
+            return Self::exp_first_order(tau);
+        }
         let theta = tau.z;
         let k = RotationCoeffs::new(theta * theta);
         let tb = theta * k.b;
@@ -151,6 +244,9 @@ impl<T: Real> LieGroup for Se2<T> {
         }
     }
     fn log(&self) -> Vector3<T> {
+        if T::FIRST_ORDER {
+            return self.log_first_order();
+        }
         let theta = self.angle();
         let k = RotationCoeffs::new(theta * theta);
         // V⁻¹ = (a I + θ b 1^)ᵀ / (2b): a/(2b) = (θ/2) cot(θ/2), θb/(2b) = θ/2.

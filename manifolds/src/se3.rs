@@ -1,11 +1,14 @@
 //! SE(3), rigid motions in space.
 
-use nalgebra::{Isometry3, Matrix3, Matrix3x6, Matrix4, Matrix6, Translation3, Vector3, Vector6};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix3x6, Matrix4, Matrix6, SMatrix, Translation3, Vector3, Vector4,
+    Vector6,
+};
 
 use crate::lie::{LieGroup, lie_manifold};
 use crate::manifold::{Manifold, cast_scalar};
-use crate::real::{Real, RotationCoeffs, lit};
-use crate::so3::{So3, skew};
+use crate::real::{Real, RotationCoeffs, lit, reals};
+use crate::so3::{So3, skew, tangent_rows};
 
 /// A rigid motion in space x = (R, t): p ↦ R p + t, with R stored as a unit quaternion.
 ///
@@ -95,6 +98,28 @@ fn block_upper<T: Real>(a: &Matrix3<T>, b: &Matrix3<T>) -> Matrix6<T> {
     m
 }
 
+impl<T: Real> Se3<T> {
+    /// Log over first-order duals. The storage derivative (dq, dt) moves x by the tangent
+    /// dξ = (Rᵀ dt, 4 G(q)ᵀ dq) (the inverse of [`Manifold::lift_linearised`]'s rows), and
+    /// ∂Log(x ⊕ dξ)/∂dξ = J_r⁻¹(Log x) (Solà et al. 2018, eq. 179).
+    fn log_first_order(&self) -> Vector6<T> {
+        let [qx, qy, qz, qw] = self.rotation.coords();
+        let t = &self.translation;
+        let x = [qx, qy, qz, qw, &t.x, &t.y, &t.z];
+        let v = reals(x);
+        let rotation = So3::<f64>::from_coords([v[0], v[1], v[2], v[3]]);
+        let real = Se3::from_parts(rotation, Vector3::new(v[4], v[5], v[6]));
+        let tau = real.log();
+        let mut d = SMatrix::<f64, 6, 7>::zeros();
+        d.fixed_view_mut::<3, 3>(0, 4)
+            .copy_from(&rotation.matrix().transpose());
+        d.fixed_view_mut::<3, 4>(3, 0)
+            .copy_from(&(tangent_rows(&Vector4::new(v[0], v[1], v[2], v[3])).transpose() * 4.0));
+        let j = Se3::<f64>::right_jacobian_inverse(&tau) * d;
+        Vector6::from(T::push_forward(x, tau.into(), &j))
+    }
+}
+
 impl<T: Real> Manifold for Se3<T> {
     lie_manifold!(Se3, 6);
 
@@ -168,6 +193,9 @@ impl<T: Real> LieGroup for Se3<T> {
         }
     }
     fn log(&self) -> Vector6<T> {
+        if T::FIRST_ORDER {
+            return self.log_first_order();
+        }
         let phi = self.rotation.log();
         let k = RotationCoeffs::new(phi.norm_squared());
         // ρ = J_l⁻¹(φ) t = t − φ×t/2 + d φ×(φ×t)

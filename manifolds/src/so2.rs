@@ -39,6 +39,12 @@ impl<T: Real> So2<T> {
         Self { cos, sin }
     }
 
+    /// References to the stored (cos, sin).
+    #[inline]
+    pub(crate) fn parts(&self) -> [&T; 2] {
+        [&self.cos, &self.sin]
+    }
+
     /// The angle θ ∈ (−π, π].
     #[inline]
     pub fn angle(&self) -> T {

@@ -1,10 +1,12 @@
 //! SO(3), rotations in space, stored as unit quaternions.
 
-use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Matrix3, Matrix4, Matrix4x3, Quaternion, Rotation3, SMatrix, UnitQuaternion, Vector3, Vector4,
+};
 
 use crate::lie::{LieGroup, lie_manifold};
 use crate::manifold::{Manifold, cast_scalar};
-use crate::real::{Real, RotationCoeffs, lit};
+use crate::real::{Real, RotationCoeffs, lit, reals};
 
 /// Below this squared norm Exp and Log use their Taylor series, which keeps them (and their
 /// dual-number derivatives) exact at the identity, where √(φᵀφ) has no derivative.
@@ -75,21 +77,62 @@ impl<T: Real> So3<T> {
     /// Rotates a vector.
     #[inline]
     pub fn rotate(&self, p: &Vector3<T>) -> Vector3<T> {
+        if T::FIRST_ORDER {
+            return self.rotate_first_order(p);
+        }
         self.q * p
     }
 
     /// Rotates a vector by the inverse rotation.
     #[inline]
     pub fn inverse_rotate(&self, p: &Vector3<T>) -> Vector3<T> {
+        if T::FIRST_ORDER {
+            return self.inverse().rotate_first_order(p);
+        }
         self.q.inverse_transform_vector(p)
     }
 }
 
+/// G(q) = ∂(q ⊗ Exp(φ))/∂φ at φ = 0, rows in the storage order (x, y, z, w):
+/// q ⊗ Exp(φ) = q ⊗ (1, φ/2) + O(φ²) (Solà et al. 2018, eq. 101), whose derivative is
+/// ½ q ⊗ (0, eₖ) for φₖ: ∂v/∂φ = (w I + v^)/2 and ∂w/∂φ = −vᵀ/2. For a unit q,
+/// 4 G(q)ᵀ is its left inverse: dφ = 4 G(q)ᵀ dq = 2 vec(q* ⊗ dq).
+#[inline]
+pub(crate) fn tangent_rows<T: Real>(c: &Vector4<T>) -> Matrix4x3<T> {
+    let h = lit::<T>(0.5);
+    let (x, y, z, w) = (c.x * h, c.y * h, c.z * h, c.w * h);
+    Matrix4x3::new(w, -z, y, z, w, -x, -y, x, w, -x, -y, -z)
+}
+
+/// The Hamilton product a ⊗ b in storage order (x, y, z, w) and its Jacobians with respect to
+/// a and to b (the right- and left-multiplication matrices; Solà et al. 2018, eq. 98).
+#[inline]
+fn product_with_jacobians(
+    a: &Vector4<f64>,
+    b: &Vector4<f64>,
+) -> (Vector4<f64>, Matrix4<f64>, Matrix4<f64>) {
+    let value = (Quaternion::from(*a) * Quaternion::from(*b)).coords;
+    #[rustfmt::skip]
+    let ja = Matrix4::new(
+        b.w, b.z, -b.y, b.x,
+        -b.z, b.w, b.x, b.y,
+        b.y, -b.x, b.w, b.z,
+        -b.x, -b.y, -b.z, b.w,
+    );
+    #[rustfmt::skip]
+    let jb = Matrix4::new(
+        a.w, -a.z, a.y, a.x,
+        a.z, a.w, -a.x, a.y,
+        -a.y, a.x, a.w, a.z,
+        -a.x, -a.y, -a.z, a.w,
+    );
+    (value, ja, jb)
+}
+
 impl<T: Real> So3<T> {
-    /// The quaternion of self ⊕ φ to first order in φ, lifted coordinate by coordinate:
-    /// q ⊗ Exp(φ) = q ⊗ (1, φ/2) + O(φ²) (Solà et al. 2018, eq. 101), whose derivative is
-    /// ½ q ⊗ (0, eₖ) for φₖ, that is ∂w/∂φ = −vᵀ/2 and ∂v/∂φ = (w I + v^)/2. Each row is
-    /// padded with `offset` zeros before and `N − offset − 3` after, for SE(3)'s tangent.
+    /// The quaternion of self ⊕ φ to first order in φ, lifted coordinate by coordinate with
+    /// the rows of G(q) (`tangent_rows`), each padded with `offset` zeros before and
+    /// `N − offset − 3` after, for SE(3)'s tangent.
     #[inline]
     pub(crate) fn lift_quaternion<U: Real, const N: usize>(
         &self,
@@ -97,20 +140,89 @@ impl<T: Real> So3<T> {
         lift: &mut impl FnMut(T, &[T]) -> U,
     ) -> So3<U> {
         let c = &self.q.as_ref().coords;
-        let h = lit::<T>(0.5);
-        let (x, y, z, w) = (c.x * h, c.y * h, c.z * h, c.w * h);
-        let mut coordinate = |value: T, d: [T; 3]| {
+        let g = tangent_rows(c);
+        let mut coordinate = |k: usize| {
             let mut row = [T::zero(); N];
-            row[offset..offset + 3].copy_from_slice(&d);
-            lift(value, &row)
+            for (j, r) in row[offset..offset + 3].iter_mut().enumerate() {
+                *r = g[(k, j)];
+            }
+            lift(c[k], &row)
         };
-        let qw = coordinate(c.w, [-x, -y, -z]);
-        let qx = coordinate(c.x, [w, -z, y]);
-        let qy = coordinate(c.y, [z, w, -x]);
-        let qz = coordinate(c.z, [-y, x, w]);
+        let (x, y, z, w) = (coordinate(0), coordinate(1), coordinate(2), coordinate(3));
         So3 {
-            q: UnitQuaternion::new_unchecked(Quaternion::new(qw, qx, qy, qz)),
+            q: UnitQuaternion::new_unchecked(Quaternion::new(w, x, y, z)),
         }
+    }
+
+    /// The quaternion's coordinates in storage order (x, y, z, w).
+    #[inline]
+    pub(crate) fn coords(&self) -> [&T; 4] {
+        let c = &self.q.as_ref().coords;
+        [&c.x, &c.y, &c.z, &c.w]
+    }
+
+    /// The rotation stored as the coordinates (x, y, z, w), taken as unit.
+    #[inline]
+    pub(crate) fn from_coords(c: [T; 4]) -> Self {
+        Self {
+            q: UnitQuaternion::new_unchecked(Quaternion::from(Vector4::from(c))),
+        }
+    }
+
+    /// Exp over first-order duals: q = Exp(φ) in f64, and Exp(φ + dφ) = Exp(φ) Exp(J_r(φ) dφ)
+    /// (Solà et al. 2018, eq. 143) gives ∂q/∂φ = G(q) J_r(φ).
+    fn exp_first_order(phi: &Vector3<T>) -> Self {
+        let x = [&phi.x, &phi.y, &phi.z];
+        let p = Vector3::from(reals(x));
+        let q = So3::<f64>::exp(&p).q.into_inner().coords;
+        let j = tangent_rows(&q) * So3::<f64>::right_jacobian(&p);
+        Self::from_coords(T::push_forward(x, q.into(), &j))
+    }
+
+    /// Log over first-order duals: the storage derivative dq moves the rotation by
+    /// dφ = 4 G(q)ᵀ dq (`tangent_rows`), and ∂Log(q ⊕ dφ)/∂dφ = J_r⁻¹(Log q).
+    fn log_first_order(&self) -> Vector3<T> {
+        let c = self.coords();
+        let q = Vector4::from(reals(c));
+        let tau = So3::<f64>::from_coords(q.into()).log();
+        let j = So3::<f64>::right_jacobian_inverse(&tau) * tangent_rows(&q).transpose() * 4.0;
+        Vector3::from(T::push_forward(c, tau.into(), &j))
+    }
+
+    /// The Hamilton product over first-order duals.
+    fn compose_first_order(&self, o: &Self) -> Self {
+        let (a, b) = (self.coords(), o.coords());
+        let (value, ja, jb) =
+            product_with_jacobians(&Vector4::from(reals(a)), &Vector4::from(reals(b)));
+        let mut j = SMatrix::<f64, 4, 8>::zeros();
+        j.fixed_view_mut::<4, 4>(0, 0).copy_from(&ja);
+        j.fixed_view_mut::<4, 4>(0, 4).copy_from(&jb);
+        let x = [a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]];
+        Self::from_coords(T::push_forward(x, value.into(), &j))
+    }
+
+    /// R(q) p over first-order duals, R(q) p = p + 2w u×p + 2u×(u×p) for q = (u, w) (the
+    /// formula nalgebra evaluates), whose Jacobians are
+    /// ∂/∂u = −2w p^ + 2((u·p) I + u pᵀ − 2 p uᵀ), ∂/∂w = 2 u×p and
+    /// ∂/∂p = I + 2w u^ + 2u^², the rotation matrix.
+    fn rotate_first_order(&self, p: &Vector3<T>) -> Vector3<T> {
+        let c = self.coords();
+        let q = Vector4::from(reals(c));
+        let pv = Vector3::from(reals([&p.x, &p.y, &p.z]));
+        let (u, w) = (q.xyz(), q.w);
+        let uh = skew(&u);
+        let value = UnitQuaternion::new_unchecked(Quaternion::from(q)) * pv;
+        let ju = (Matrix3::identity() * u.dot(&pv) + u * pv.transpose() - pv * u.transpose() * 2.0)
+            * 2.0
+            - skew(&pv) * (2.0 * w);
+        let jp = Matrix3::identity() + uh * (2.0 * w) + uh * uh * 2.0;
+        let mut j = SMatrix::<f64, 3, 7>::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&ju);
+        j.fixed_view_mut::<3, 1>(0, 3)
+            .copy_from(&(u.cross(&pv) * 2.0));
+        j.fixed_view_mut::<3, 3>(0, 4).copy_from(&jp);
+        let x = [c[0], c[1], c[2], c[3], &p.x, &p.y, &p.z];
+        Vector3::from(T::push_forward(x, value.into(), &j))
     }
 }
 
@@ -149,6 +261,9 @@ impl<T: Real> LieGroup for So3<T> {
     }
     #[inline]
     fn compose(&self, o: &Self) -> Self {
+        if T::FIRST_ORDER {
+            return self.compose_first_order(o);
+        }
         Self { q: self.q * o.q }
     }
     #[inline]
@@ -159,6 +274,9 @@ impl<T: Real> LieGroup for So3<T> {
     }
     /// q = (cos(θ/2), sin(θ/2) φ/θ) (Solà eq. 101).
     fn exp(phi: &Vector3<T>) -> Self {
+        if T::FIRST_ORDER {
+            return Self::exp_first_order(phi);
+        }
         let theta2 = phi.norm_squared();
         let (w, k) = if theta2 < lit(SERIES_NORM2) {
             (
@@ -177,6 +295,9 @@ impl<T: Real> LieGroup for So3<T> {
     /// φ = 2 atan2(‖v‖, w) v/‖v‖ on the hemisphere w ≥ 0 (Solà eq. 105), which is exact up to
     /// θ = π because atan2 never divides by the vanishing sin(θ/2) or cos(θ/2).
     fn log(&self) -> Vector3<T> {
+        if T::FIRST_ORDER {
+            return self.log_first_order();
+        }
         let c = &self.q.as_ref().coords;
         let (v, w) = if c.w < T::zero() {
             (-c.xyz(), -c.w)

@@ -1,6 +1,8 @@
 //! Analytic Jacobians against forward-mode dual-number differentiation (num-dual) through the
-//! generic implementations, at random points, at the identity and zero tangent (where the
-//! small-angle series are taken), and near a rotation of π.
+//! generic implementations (for these first-order duals, with the first-order rules of Exp,
+//! Log and the quaternion products, which `first_order.rs` checks against the replay), at
+//! random points, at the identity and zero tangent (where the small-angle series are taken),
+//! and near a rotation of π.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
 mod common;
