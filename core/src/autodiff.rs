@@ -1,29 +1,29 @@
 //! Residuals written once, generically over the scalar, and differentiated by forward-mode
 //! dual numbers (`num-dual`).
 //!
-//! # What the dual path costs, and why it is built this way
-//! Measured with `cargo bench -p sextant-benches --bench autodiff` (autodiff against the
-//! analytic Jacobian of the same residual, in the same run; instruction counts from
-//! callgrind, which do not depend on the machine's load):
+//! # How the dual path is made cheap, and what was measured
+//! `cargo bench -p sextant-benches --bench autodiff` prints, per factor, the autodiff and the
+//! analytic time of the same residual in the same run and their ratio; on a loaded machine the
+//! callgrind instruction counts of its `SEXTANT_AUTODIFF_COUNT` mode decide.
 //!
 //! - **Seeding through the ⊕ Jacobian at 0** ([`VarTuple::seed`],
 //!   [`Manifold::lift_linearised`]): each variable's stored coordinates become dual numbers
 //!   whose derivative is ∂(x ⊕ δ)/∂δ at 0, computed in `f64`. The former `x.cast().plus(δ)`
-//!   ran Exp (its series branch) and a product in `IN`-wide duals; that was most of the cost
-//!   (SE(3) between in the Lie chart: 20× the analytic time before, see below).
-//! - **First-order rules for the group primitives** (`sextant_manifolds::Real::FIRST_ORDER`):
-//!   for first-order duals, Exp, Log, the quaternion product and rotation and the SE(2)
-//!   product and inverse compute their value in `f64` and the derivative parts as J · ∂x, J the
-//!   primitive's Jacobian, instead of replaying their scalar code in duals. A user's residual
-//!   written for `T: Real` gets this without change.
+//!   ran Exp (its series branch) and a group product in `IN`-wide duals, most of the cost: on
+//!   the SE(3) between factor in the Lie chart autodiff took 20× the analytic time before.
+//! - **First-order rules for Exp, Log, the quaternion product and the rotation**
+//!   (`sextant_manifolds::Real::FIRST_ORDER`): for first-order duals they compute their value in
+//!   `f64` and the derivative parts as J · ∂x, J the primitive's Jacobian, instead of replaying
+//!   their scalar code (series, atan2, square roots, 16-product quaternion formulas) in duals.
+//!   A residual written for `T: Real` gets this unchanged. The SE(2) product and inverse keep
+//!   dual arithmetic: they are a few bilinear products, and the rule with its 4 × 8 Jacobian
+//!   cost more (1149 → 1292 instructions on the SE(2) between factor).
 //! - **num-dual's `DualVec` is kept.** Its derivative is an `Option` (`None` for constants such
-//!   as `lit` and the measurement), so products with constants skip their lanes; after the two
-//!   changes above the remaining cost is the lane arithmetic of the first-order rules (SSE2,
-//!   two lanes per instruction on the default target), not the branch on the `Option`, and a
-//!   branch-free jet would have to carry zero lanes for every constant.
+//!   as `lit` and the measurement), so products with constants and zero Jacobian entries skip
+//!   their lanes. What remains is the lane arithmetic itself and the copies of wide dual
+//!   numbers, which a branch-free jet of the same width would share.
 //! - **No per-variable lanes.** [`Factor::evaluate`] is not told which variables the problem
-//!   holds constant, so every variable gets its lanes; the zero lanes of a constant are the
-//!   price of one code path.
+//!   holds constant, so every variable gets its lanes.
 
 use core::marker::PhantomData;
 

@@ -1,8 +1,7 @@
 //! SE(2), planar rigid motions.
 
 use nalgebra::{
-    Isometry2, Matrix2, Matrix2x3, Matrix2x4, Matrix3, Matrix3x4, Matrix4x3, SMatrix, Translation2,
-    Vector2, Vector3,
+    Isometry2, Matrix2, Matrix2x3, Matrix3, Matrix3x4, Matrix4x3, Translation2, Vector2, Vector3,
 };
 
 use crate::lie::{LieGroup, lie_manifold};
@@ -93,6 +92,7 @@ impl<T: Real> Se2<T> {
     /// Exp over first-order duals: the storage (cos, sin, t) of Exp(τ) in f64, and
     /// Exp(τ + dτ) = Exp(τ) ⊕ J_r(τ) dτ (Solà et al. 2018, eq. 163), so ∂(cos, sin, t)/∂τ is
     /// the ⊕ rows of [`Manifold::lift_linearised`] at Exp(τ) times J_r(τ).
+    #[inline(never)]
     fn exp_first_order(tau: &Vector3<T>) -> Self {
         let x = [&tau.x, &tau.y, &tau.z];
         let v = Vector3::from(reals(x));
@@ -108,55 +108,10 @@ impl<T: Real> Se2<T> {
         }
     }
 
-    /// The product over first-order duals: with x = (c₁, s₁, t₁) and y = (c₂, s₂, t₂),
-    /// x ∘ y = (c₁c₂ − s₁s₂, s₁c₂ + c₁s₂, t₁ + R₁ t₂), bilinear, so its Jacobian is read off.
-    fn compose_first_order(&self, o: &Self) -> Self {
-        let ([c1, s1], [c2, s2]) = (self.rotation.parts(), o.rotation.parts());
-        let (t1, t2) = (&self.translation, &o.translation);
-        let x = [c1, s1, &t1.x, &t1.y, c2, s2, &t2.x, &t2.y];
-        let [c1, s1, x1, y1, c2, s2, x2, y2] = reals(x);
-        #[rustfmt::skip]
-        let j = SMatrix::<f64, 4, 8>::from_row_slice(&[
-            c2, -s2, 0.0, 0.0, c1, -s1, 0.0, 0.0,
-            s2, c2, 0.0, 0.0, s1, c1, 0.0, 0.0,
-            x2, -y2, 1.0, 0.0, 0.0, 0.0, c1, -s1,
-            y2, x2, 0.0, 1.0, 0.0, 0.0, s1, c1,
-        ]);
-        let value = [
-            c1 * c2 - s1 * s2,
-            s1 * c2 + c1 * s2,
-            x1 + c1 * x2 - s1 * y2,
-            y1 + s1 * x2 + c1 * y2,
-        ];
-        let [c, s, tx, ty] = T::push_forward(x, value, &j);
-        Se2 {
-            rotation: So2::from_cos_sin_unchecked(c, s),
-            translation: Vector2::new(tx, ty),
-        }
-    }
-
-    /// The inverse over first-order duals: (c, −s) directly, and the translation
-    /// −Rᵀt = (−c x − s y, s x − c y) with its Jacobian read off.
-    fn inverse_first_order(&self) -> Self {
-        let [c, s] = self.rotation.parts();
-        let t = &self.translation;
-        let x = [c, s, &t.x, &t.y];
-        let [cr, sr, tx, ty] = reals(x);
-        #[rustfmt::skip]
-        let j = Matrix2x4::new(
-            -tx, -ty, -cr, -sr,
-            -ty, tx, sr, -cr,
-        );
-        let [u, v] = T::push_forward(x, [-cr * tx - sr * ty, sr * tx - cr * ty], &j);
-        Se2 {
-            rotation: So2::from_cos_sin_unchecked(*c, -*s),
-            translation: Vector2::new(u, v),
-        }
-    }
-
     /// Log over first-order duals: the storage derivative (dc, ds, dt) moves x by the tangent
     /// dξ = (Rᵀ dt, (c ds − s dc)/(c² + s²)) (the derivative of atan2), and
     /// ∂Log(x ⊕ dξ)/∂dξ = J_r⁻¹(Log x).
+    #[inline(never)]
     fn log_first_order(&self) -> Vector3<T> {
         let t = &self.translation;
         let [c, s] = self.rotation.parts();
@@ -213,9 +168,6 @@ impl<T: Real> LieGroup for Se2<T> {
     }
     #[inline]
     fn compose(&self, o: &Self) -> Self {
-        if T::FIRST_ORDER {
-            return self.compose_first_order(o);
-        }
         Self {
             rotation: self.rotation.compose(&o.rotation),
             translation: self.translation + self.rotation.rotate(&o.translation),
@@ -223,9 +175,6 @@ impl<T: Real> LieGroup for Se2<T> {
     }
     #[inline]
     fn inverse(&self) -> Self {
-        if T::FIRST_ORDER {
-            return self.inverse_first_order();
-        }
         Self {
             rotation: self.rotation.inverse(),
             translation: -self.rotation.inverse_rotate(&self.translation),

@@ -102,6 +102,7 @@ impl<T: Real> Se3<T> {
     /// Log over first-order duals. The storage derivative (dq, dt) moves x by the tangent
     /// dξ = (Rᵀ dt, 4 G(q)ᵀ dq) (the inverse of [`Manifold::lift_linearised`]'s rows), and
     /// ∂Log(x ⊕ dξ)/∂dξ = J_r⁻¹(Log x) (Solà et al. 2018, eq. 179).
+    #[inline(never)]
     fn log_first_order(&self) -> Vector6<T> {
         let [qx, qy, qz, qw] = self.rotation.coords();
         let t = &self.translation;

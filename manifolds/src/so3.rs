@@ -171,6 +171,7 @@ impl<T: Real> So3<T> {
 
     /// Exp over first-order duals: q = Exp(φ) in f64, and Exp(φ + dφ) = Exp(φ) Exp(J_r(φ) dφ)
     /// (Solà et al. 2018, eq. 143) gives ∂q/∂φ = G(q) J_r(φ).
+    #[inline(never)]
     fn exp_first_order(phi: &Vector3<T>) -> Self {
         let x = [&phi.x, &phi.y, &phi.z];
         let p = Vector3::from(reals(x));
@@ -181,6 +182,7 @@ impl<T: Real> So3<T> {
 
     /// Log over first-order duals: the storage derivative dq moves the rotation by
     /// dφ = 4 G(q)ᵀ dq (`tangent_rows`), and ∂Log(q ⊕ dφ)/∂dφ = J_r⁻¹(Log q).
+    #[inline(never)]
     fn log_first_order(&self) -> Vector3<T> {
         let c = self.coords();
         let q = Vector4::from(reals(c));
@@ -190,6 +192,7 @@ impl<T: Real> So3<T> {
     }
 
     /// The Hamilton product over first-order duals.
+    #[inline(never)]
     fn compose_first_order(&self, o: &Self) -> Self {
         let (a, b) = (self.coords(), o.coords());
         let (value, ja, jb) =
@@ -205,6 +208,7 @@ impl<T: Real> So3<T> {
     /// formula nalgebra evaluates), whose Jacobians are
     /// ∂/∂u = −2w p^ + 2((u·p) I + u pᵀ − 2 p uᵀ), ∂/∂w = 2 u×p and
     /// ∂/∂p = I + 2w u^ + 2u^², the rotation matrix.
+    #[inline(never)]
     fn rotate_first_order(&self, p: &Vector3<T>) -> Vector3<T> {
         let c = self.coords();
         let q = Vector4::from(reals(c));

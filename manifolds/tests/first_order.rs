@@ -9,8 +9,8 @@ use num_dual::{Dual64, HyperDual64};
 use sextant_manifolds::{LieGroup, Manifold, Real, Se2, Se3, So3, lit};
 
 /// Every primitive with a first-order rule: Log and Exp (with dual inputs), the quaternion
-/// product and both rotations (inside the SE(3) products and inverse), the SE(2) product
-/// and inverse.
+/// product and both rotations (inside the SE(3) products and inverse); the SE(2) product and
+/// inverse (dual arithmetic) around them.
 fn primitives<T: Real>(a: &Se3<T>, b: &Se3<T>, p: &Se2<T>) -> Vec<T> {
     let mut out: Vec<T> = a.log().iter().copied().collect();
     let phi = a.rotation().log();
