@@ -1,11 +1,35 @@
 //! Residuals written once, generically over the scalar, and differentiated by forward-mode
 //! dual numbers (`num-dual`).
+//!
+//! # How the dual path is made cheap, and what was measured
+//! `cargo bench -p sextant-benches --bench autodiff` prints, per factor, the autodiff and the
+//! analytic time of the same residual in the same run and their ratio; on a loaded machine the
+//! callgrind instruction counts of its `SEXTANT_AUTODIFF_COUNT` mode decide.
+//!
+//! - **Seeding through the ⊕ Jacobian at 0** ([`VarTuple::seed`],
+//!   [`Manifold::lift_linearised`]): each variable's stored coordinates become dual numbers
+//!   whose derivative is ∂(x ⊕ δ)/∂δ at 0, computed in `f64`. The former `x.cast().plus(δ)`
+//!   ran Exp (its series branch) and a group product in `IN`-wide duals, most of the cost: on
+//!   the SE(3) between factor in the Lie chart autodiff took 20× the analytic time before.
+//! - **First-order rules for Exp, Log, the quaternion product and the rotation**
+//!   (`sextant_manifolds::Real::FIRST_ORDER`): for first-order duals they compute their value in
+//!   `f64` and the derivative parts as J · ∂x, J the primitive's Jacobian, instead of replaying
+//!   their scalar code (series, atan2, square roots, 16-product quaternion formulas) in duals.
+//!   A residual written for `T: Real` gets this unchanged. The SE(2) product and inverse keep
+//!   dual arithmetic: they are a few bilinear products, and the rule with its 4 × 8 Jacobian
+//!   cost more (1149 → 1292 instructions on the SE(2) between factor).
+//! - **num-dual's `DualVec` is kept.** Its derivative is an `Option` (`None` for constants such
+//!   as `lit` and the measurement), so products with constants and zero Jacobian entries skip
+//!   their lanes. What remains is the lane arithmetic itself and the copies of wide dual
+//!   numbers, which a branch-free jet of the same width would share.
+//! - **No per-variable lanes.** [`Factor::evaluate`] is not told which variables the problem
+//!   holds constant, so every variable gets its lanes.
 
 use core::marker::PhantomData;
 
 use nalgebra::{SMatrix, SVector};
 use num_dual::DualSVec64;
-use sextant_manifolds::{Manifold, Real, TangentVector};
+use sextant_manifolds::{Manifold, Real};
 
 use crate::error::Error;
 use crate::factor::{Factor, short_type_name};
@@ -27,8 +51,19 @@ pub trait VarTuple: Clone + Send + Sync + 'static {
     fn total_dim(&self) -> usize;
     /// The tuple over `T` (no derivative parts).
     fn lift<T: Real>(&self) -> Self::Alias<T>;
-    /// Each variable xᵢ ⊕ δᵢ over dual numbers, δᵢ the slice of `delta` for its coordinates.
-    fn perturb<const N: usize>(&self, delta: &SVector<Dual<N>, N>) -> Self::Alias<Dual<N>>;
+    /// Each variable xᵢ ⊕ δᵢ at δ = 0 over dual numbers: the value xᵢ, and derivative the ⊕
+    /// Jacobian at 0 in the lanes of δᵢ (the variables' tangent coordinates in order), zero
+    /// in the others ([`Manifold::lift_linearised`]).
+    fn seed<const N: usize>(&self) -> Self::Alias<Dual<N>>;
+}
+
+/// The dual number of value `re` whose derivative is `row` in lanes `start..start + row.len()`
+/// and zero elsewhere.
+#[inline(always)]
+fn lane<const N: usize>(re: f64, start: usize, row: &[f64]) -> Dual<N> {
+    let mut eps = SVector::<f64, N>::zeros();
+    eps.as_mut_slice()[start..start + row.len()].copy_from_slice(row);
+    Dual::new(re, num_dual::Derivative::some(eps))
 }
 
 macro_rules! var_tuple {
@@ -45,17 +80,13 @@ macro_rules! var_tuple {
             fn lift<U: Real>(&self) -> Self::Alias<U> {
                 ($(self.$i.cast::<U>(),)+)
             }
-            fn perturb<const N: usize>(&self, delta: &SVector<Dual<N>, N>) -> Self::Alias<Dual<N>> {
-                let d = delta.as_slice();
+            fn seed<const N: usize>(&self) -> Self::Alias<Dual<N>> {
                 let dims = [$(self.$i.dim()),+];
                 let mut starts = [0usize; $len + 1];
                 for k in 0..$len {
                     starts[k + 1] = starts[k] + dims[k];
                 }
-                ($({
-                    let step = <<$T::Alias<Dual<N>> as Manifold>::Tangent as TangentVector<Dual<N>>>::from_slice(&d[starts[$i]..starts[$i + 1]]);
-                    self.$i.cast::<Dual<N>>().plus(&step)
-                },)+)
+                ($(self.$i.lift_linearised(|re, row| lane::<N>(re, starts[$i], row)),)+)
             }
         }
     };
@@ -88,10 +119,11 @@ var_tuple!(6; A 0, B 1, C 2, D 3, E 4, F 5);
 /// let factor = AutoDiff::new([X(0), L(0)], Seen { z: Vector2::new(1.0, 2.0) });
 /// ```
 ///
-/// The residual is differentiated with [`Dual<IN>`] numbers, every variable perturbed at once
-/// through ⊕. Written through the Lie-group operations that costs about 6× an analytic
-/// Jacobian on SE(2) and 15× on SE(3) (`cargo bench -p sextant-benches --bench core`): each
-/// scalar operation carries an `IN`-wide derivative. For speed-critical factors provide
+/// The residual is differentiated with [`Dual<IN>`] numbers, every variable seeded at once
+/// with its ⊕ Jacobian at 0 (see the [module documentation](self) for what that costs against
+/// an analytic Jacobian, `cargo bench -p sextant-benches --bench autodiff`): each scalar
+/// operation carries an `IN`-wide derivative, except in the group primitives, which apply
+/// their own Jacobians. For the most speed-critical factors provide
 /// [`analytic`](Residual::analytic), as `sextant_factors::Between` does.
 pub trait Residual<const IN: usize, const OUT: usize>: Send + Sync + 'static {
     /// The variable types, in key order.
@@ -143,12 +175,7 @@ impl<R: Residual<IN, OUT>, const IN: usize, const OUT: usize> AutoDiff<R, IN, OU
     /// The residual and Jacobian by dual numbers, ignoring any analytic Jacobian (for checks
     /// and benchmarks).
     pub fn dual_jacobian(&self, vars: &R::Vars) -> (SVector<f64, OUT>, SMatrix<f64, OUT, IN>) {
-        let mut seed: SVector<Dual<IN>, IN> = SVector::from_element(Dual::<IN>::from_re(0.0));
-        for (i, s) in seed.iter_mut().enumerate() {
-            s.eps =
-                num_dual::Derivative::derivative_generic(nalgebra::Const::<IN>, nalgebra::U1, i);
-        }
-        let out = self.residual.residual(vars.perturb(&seed));
+        let out = self.residual.residual(vars.seed::<IN>());
         let mut r = SVector::<f64, OUT>::zeros();
         let mut j = SMatrix::<f64, OUT, IN>::zeros();
         for (row, v) in out.iter().enumerate() {

@@ -1,10 +1,12 @@
 //! SE(2), planar rigid motions.
 
-use nalgebra::{Isometry2, Matrix2, Matrix2x3, Matrix3, Translation2, Vector2, Vector3};
+use nalgebra::{
+    Isometry2, Matrix2, Matrix2x3, Matrix3, Matrix3x4, Matrix4x3, Translation2, Vector2, Vector3,
+};
 
 use crate::lie::{LieGroup, lie_manifold};
 use crate::manifold::{Manifold, cast_scalar};
-use crate::real::{Real, RotationCoeffs, lit};
+use crate::real::{Real, RotationCoeffs, lit, reals};
 use crate::so2::{So2, rotate_perp};
 
 /// A planar rigid motion x = (R, t): p ↦ R p + t.
@@ -86,6 +88,43 @@ fn jr_block<T: Real>(theta: T, k: &RotationCoeffs<T>) -> Matrix2<T> {
     Matrix2::new(k.a, tb, -tb, k.a)
 }
 
+impl<T: Real> Se2<T> {
+    /// Exp over first-order duals: the storage (cos, sin, t) of Exp(τ) in f64, and
+    /// Exp(τ + dτ) = Exp(τ) ⊕ J_r(τ) dτ (Solà et al. 2018, eq. 163), so ∂(cos, sin, t)/∂τ is
+    /// the ⊕ rows of [`Manifold::lift_linearised`] at Exp(τ) times J_r(τ).
+    #[inline(never)]
+    fn exp_first_order(tau: &Vector3<T>) -> Self {
+        let x = [&tau.x, &tau.y, &tau.z];
+        let v = Vector3::from(reals(x));
+        let e = Se2::<f64>::exp(&v);
+        let (c, s) = (e.rotation.cos(), e.rotation.sin());
+        let plus = Matrix4x3::new(0.0, 0.0, -s, 0.0, 0.0, c, c, -s, 0.0, s, c, 0.0);
+        let j = plus * Se2::<f64>::right_jacobian(&v);
+        let t = &e.translation;
+        let [c, s, tx, ty] = T::push_forward(x, [c, s, t.x, t.y], &j);
+        Se2 {
+            rotation: So2::from_cos_sin_unchecked(c, s),
+            translation: Vector2::new(tx, ty),
+        }
+    }
+
+    /// Log over first-order duals: the storage derivative (dc, ds, dt) moves x by the tangent
+    /// dξ = (Rᵀ dt, (c ds − s dc)/(c² + s²)) (the derivative of atan2), and
+    /// ∂Log(x ⊕ dξ)/∂dξ = J_r⁻¹(Log x).
+    #[inline(never)]
+    fn log_first_order(&self) -> Vector3<T> {
+        let t = &self.translation;
+        let [c, s] = self.rotation.parts();
+        let x = [c, s, &t.x, &t.y];
+        let [c, s, tx, ty] = reals(x);
+        let tau = Se2::from_parts(So2::from_cos_sin_unchecked(c, s), Vector2::new(tx, ty)).log();
+        let r2 = c * c + s * s;
+        let d = Matrix3x4::new(0.0, 0.0, c, s, 0.0, 0.0, -s, c, -s / r2, c / r2, 0.0, 0.0);
+        let j = Se2::<f64>::right_jacobian_inverse(&tau) * d;
+        Vector3::from(T::push_forward(x, tau.into(), &j))
+    }
+}
+
 impl<T: Real> Manifold for Se2<T> {
     lie_manifold!(Se2, 3);
 
@@ -99,6 +138,17 @@ impl<T: Real> Manifold for Se2<T> {
         Self {
             rotation: self.rotation.renormalised(),
             translation: self.translation,
+        }
+    }
+    /// x ⊕ (ρ, θ) = (R Exp(θ), t + R V(θ) ρ) and V(0) = I, ∂V/∂θ ρ = 0 at ρ = 0 (Solà et al.
+    /// 2018, eq. 156): (cos, sin) move by (−sin, cos) θ and t by R ρ.
+    #[inline]
+    fn lift_linearised<U: Real>(&self, mut lift: impl FnMut(T, &[T]) -> U) -> Se2<U> {
+        let (c, s, z) = (self.rotation.cos(), self.rotation.sin(), T::zero());
+        let t = &self.translation;
+        Se2 {
+            rotation: So2::from_cos_sin_unchecked(lift(c, &[z, z, -s]), lift(s, &[z, z, c])),
+            translation: Vector2::new(lift(t.x, &[c, -s, z]), lift(t.y, &[s, c, z])),
         }
     }
 }
@@ -131,6 +181,9 @@ impl<T: Real> LieGroup for Se2<T> {
         }
     }
     fn exp(tau: &Vector3<T>) -> Self {
+        if T::FIRST_ORDER {
+            return Self::exp_first_order(tau);
+        }
         let theta = tau.z;
         let k = RotationCoeffs::new(theta * theta);
         let tb = theta * k.b;
@@ -140,6 +193,9 @@ impl<T: Real> LieGroup for Se2<T> {
         }
     }
     fn log(&self) -> Vector3<T> {
+        if T::FIRST_ORDER {
+            return self.log_first_order();
+        }
         let theta = self.angle();
         let k = RotationCoeffs::new(theta * theta);
         // V⁻¹ = (a I + θ b 1^)ᵀ / (2b): a/(2b) = (θ/2) cot(θ/2), θb/(2b) = θ/2.
