@@ -296,6 +296,31 @@ impl Problem {
         Ok(out)
     }
 
+    /// The block index of each of `keys` in the linear systems the optimisers solve (the
+    /// free variables that some factor touches, in the order they were added): what
+    /// [`SchurOrdering::Blocks`](crate::linear::SchurOrdering::Blocks) takes.
+    ///
+    /// # Errors
+    /// [`Error::MissingKey`] for a key that is not a variable; [`Error::NotOptimised`] for a
+    /// constant variable or one on no factor, which has no block.
+    pub fn block_indices(&self, keys: &[Key]) -> Result<Vec<usize>, Error> {
+        let structure = Structure::new(self, false)?;
+        let index: std::collections::HashMap<Key, usize> = structure
+            .keys
+            .iter()
+            .enumerate()
+            .map(|(b, &k)| (k, b))
+            .collect();
+        keys.iter()
+            .map(|&k| {
+                if !self.values.contains(k) {
+                    return Err(Error::MissingKey(k));
+                }
+                index.get(&k).copied().ok_or(Error::NotOptimised(k))
+            })
+            .collect()
+    }
+
     pub(crate) fn entry(&self, id: FactorId) -> Option<&Entry> {
         self.factors.get(id.0).and_then(|e| e.as_ref())
     }

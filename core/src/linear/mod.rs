@@ -11,12 +11,14 @@ mod dense;
 mod ldlt;
 mod pcg;
 mod qr;
+mod schur;
 
 pub use cholesky::{Ordering, SparseCholesky};
 pub use dense::DenseCholesky;
 pub use ldlt::SparseLdlt;
 pub use pcg::ConjugateGradient;
 pub use qr::SparseQr;
+pub use schur::{DenseSchur, IterativeSchur, SchurOrdering, SparseSchur};
 
 /// The lower triangle (diagonal included) of a symmetric n × n matrix in compressed sparse
 /// column form, partitioned into variable blocks.

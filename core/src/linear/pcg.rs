@@ -38,10 +38,7 @@ pub struct ConjugateGradient {
     /// Whether block k's Cholesky succeeded; otherwise `inv_diag` is used on it.
     block_ok: Vec<bool>,
     inv_diag: Vec<f64>,
-    r: Vec<f64>,
-    z: Vec<f64>,
-    p: Vec<f64>,
-    ap: Vec<f64>,
+    work: CgWork,
     last_iterations: usize,
 }
 
@@ -63,10 +60,7 @@ impl ConjugateGradient {
             factors: Vec::new(),
             block_ok: Vec::new(),
             inv_diag: Vec::new(),
-            r: Vec::new(),
-            z: Vec::new(),
-            p: Vec::new(),
-            ap: Vec::new(),
+            work: CgWork::default(),
             last_iterations: 0,
         }
     }
@@ -119,7 +113,7 @@ impl ConjugateGradient {
                 }
                 a[(j - start) * s + (j - start)] += d(j);
             }
-            self.block_ok[k] = cholesky_in_place(a, s);
+            self.block_ok[k] = cholesky_in_place(a, s).is_ok();
             for j in start..end {
                 let diag = h.values[h.diag[j]] + d(j);
                 // Any positive scaling keeps M positive definite; 1 is the neutral choice
@@ -134,12 +128,12 @@ impl ConjugateGradient {
     }
 
     /// z = M⁻¹ r.
-    fn precondition(&mut self) {
+    fn precondition(&self, r: &[f64], z: &mut [f64]) {
         for k in 0..self.blocks.len() - 1 {
             let (start, end) = (self.blocks[k], self.blocks[k + 1]);
             let s = end - start;
-            let z = &mut self.z[start..end];
-            let r = &self.r[start..end];
+            let z = &mut z[start..end];
+            let r = &r[start..end];
             if self.block_ok[k] {
                 z.copy_from_slice(r);
                 let l = &self.factors[self.factor_offsets[k]..self.factor_offsets[k] + s * s];
@@ -166,15 +160,15 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// Lower Cholesky of the column-major s × s matrix `a` in place (lower triangle read and
-/// overwritten); false if a pivot is not positive.
-fn cholesky_in_place(a: &mut [f64], s: usize) -> bool {
+/// overwritten); on a pivot that is not positive, `Err` with its 0-based index.
+pub(super) fn cholesky_in_place(a: &mut [f64], s: usize) -> Result<(), usize> {
     for j in 0..s {
         let mut d = a[j * s + j];
         for k in 0..j {
             d -= a[k * s + j] * a[k * s + j];
         }
         if !(d > 0.0 && d.is_finite()) {
-            return false;
+            return Err(j);
         }
         let ljj = d.sqrt();
         a[j * s + j] = ljj;
@@ -186,22 +180,147 @@ fn cholesky_in_place(a: &mut [f64], s: usize) -> bool {
             a[j * s + i] = v / ljj;
         }
     }
-    true
+    Ok(())
 }
 
-/// Solves L Lᵀ z = z in place with the factor from [`cholesky_in_place`].
-fn cholesky_solve(l: &[f64], s: usize, z: &mut [f64]) {
+/// z ← L⁻¹ z with the factor from [`cholesky_in_place`].
+pub(super) fn forward_substitute(l: &[f64], s: usize, z: &mut [f64]) {
     for j in 0..s {
         z[j] /= l[j * s + j];
         for i in j + 1..s {
             z[i] -= l[j * s + i] * z[j];
         }
     }
+}
+
+/// z ← L⁻ᵀ z with the factor from [`cholesky_in_place`].
+pub(super) fn backward_substitute(l: &[f64], s: usize, z: &mut [f64]) {
     for j in (0..s).rev() {
         for i in j + 1..s {
             z[j] -= l[j * s + i] * z[i];
         }
         z[j] /= l[j * s + j];
+    }
+}
+
+/// Solves L Lᵀ z = z in place with the factor from [`cholesky_in_place`].
+pub(super) fn cholesky_solve(l: &[f64], s: usize, z: &mut [f64]) {
+    forward_substitute(l, s, z);
+    backward_substitute(l, s, z);
+}
+
+/// How a run of [`conjugate_gradients`] ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) enum CgOutcome {
+    /// ‖b − A x‖ ≤ tolerance · ‖b‖ (checked on the true residual) after this many iterations.
+    Converged(usize),
+    /// The iteration cap was reached, or a direction with pᵀAp ≤ 0 stopped it (A is not
+    /// positive definite); x holds the last iterate.
+    Stopped {
+        /// Iterations taken.
+        iterations: usize,
+        /// ‖b − A x‖ / ‖b‖ at the end.
+        residual: f64,
+        /// Whether it stopped on a direction of non-positive curvature.
+        breakdown: bool,
+    },
+}
+
+/// The vectors of one conjugate-gradient run, kept between solves to avoid allocating.
+#[derive(Clone, Debug, Default)]
+pub(super) struct CgWork {
+    r: Vec<f64>,
+    z: Vec<f64>,
+    p: Vec<f64>,
+    ap: Vec<f64>,
+}
+
+impl CgWork {
+    pub(super) fn new(n: usize) -> Self {
+        Self {
+            r: vec![0.0; n],
+            z: vec![0.0; n],
+            p: vec![0.0; n],
+            ap: vec![0.0; n],
+        }
+    }
+}
+
+/// Preconditioned conjugate gradients (Saad, *Iterative Methods for Sparse Linear Systems*,
+/// 2nd ed., SIAM 2003, Algorithm 9.1) for A x = b from x = 0, with `apply(x, y)`: y = A x and
+/// `precondition(r, z)`: z = M⁻¹ r. Every iterate lowers the quadratic model ½xᵀAx − bᵀx of
+/// a positive definite A, so a stopped run's x is still a descent step.
+pub(super) fn conjugate_gradients(
+    mut apply: impl FnMut(&[f64], &mut [f64]),
+    mut precondition: impl FnMut(&[f64], &mut [f64]),
+    rhs: &[f64],
+    x: &mut [f64],
+    tolerance: f64,
+    max_iterations: usize,
+    work: &mut CgWork,
+) -> CgOutcome {
+    let CgWork { r, z, p, ap } = work;
+    x.fill(0.0);
+    let b_norm = dot(rhs, rhs).sqrt();
+    if b_norm == 0.0 {
+        return CgOutcome::Converged(0);
+    }
+    r.copy_from_slice(rhs);
+    precondition(r, z);
+    p.copy_from_slice(z);
+    let mut rz = dot(r, z);
+    let mut iterations = 0;
+    let mut breakdown = false;
+    while iterations < max_iterations {
+        iterations += 1;
+        apply(p, ap);
+        let p_ap = dot(p, ap);
+        if !(p_ap > 0.0 && p_ap.is_finite()) {
+            breakdown = true;
+            break;
+        }
+        let alpha = rz / p_ap;
+        for (xi, pi) in x.iter_mut().zip(p.iter()) {
+            *xi += alpha * pi;
+        }
+        for (ri, api) in r.iter_mut().zip(ap.iter()) {
+            *ri -= alpha * api;
+        }
+        if dot(r, r).sqrt() <= tolerance * b_norm {
+            // The recurrence drifts from the true residual in floating point; accept only
+            // when b − A x itself is small, else restart from the true residual.
+            apply(x, ap);
+            for ((ri, bi), api) in r.iter_mut().zip(rhs).zip(ap.iter()) {
+                *ri = bi - api;
+            }
+            if dot(r, r).sqrt() <= tolerance * b_norm {
+                return CgOutcome::Converged(iterations);
+            }
+            precondition(r, z);
+            p.copy_from_slice(z);
+            rz = dot(r, z);
+            continue;
+        }
+        precondition(r, z);
+        let rz_next = dot(r, z);
+        let beta = rz_next / rz;
+        rz = rz_next;
+        for (pi, zi) in p.iter_mut().zip(z.iter()) {
+            *pi = zi + beta * *pi;
+        }
+    }
+    apply(x, ap);
+    let residual = rhs
+        .iter()
+        .zip(ap.iter())
+        .map(|(b, a)| (b - a) * (b - a))
+        .sum::<f64>()
+        .sqrt()
+        / b_norm;
+    CgOutcome::Stopped {
+        iterations,
+        residual,
+        breakdown,
     }
 }
 
@@ -242,10 +361,7 @@ impl LinearSolver for ConjugateGradient {
         self.block_ok = vec![false; blocks.len().saturating_sub(1)];
         self.blocks = if n == 0 { vec![0] } else { blocks };
         self.inv_diag = vec![0.0; n];
-        self.r = vec![0.0; n];
-        self.z = vec![0.0; n];
-        self.p = vec![0.0; n];
-        self.ap = vec![0.0; n];
+        self.work = CgWork::new(n);
         self.n = n;
         Ok(())
     }
@@ -267,68 +383,35 @@ impl LinearSolver for ConjugateGradient {
         check_damping(h.n, damping)?;
         check_rhs(h.n, rhs, x)?;
         self.last_iterations = 0;
-        x.fill(0.0);
-        let b_norm = dot(rhs, rhs).sqrt();
-        if b_norm == 0.0 {
-            return Ok(());
-        }
         self.build_preconditioner(h, damping);
-        self.r.copy_from_slice(rhs);
-        self.precondition();
-        self.p.copy_from_slice(&self.z);
-        let mut rz = dot(&self.r, &self.z);
-        let mut iterations = 0;
-        while iterations < self.max_iterations {
-            iterations += 1;
-            Self::apply(h, damping, &self.p, &mut self.ap);
-            let p_ap = dot(&self.p, &self.ap);
-            if !(p_ap > 0.0 && p_ap.is_finite()) {
-                break;
+        let mut work = std::mem::take(&mut self.work);
+        let outcome = conjugate_gradients(
+            |x, y| Self::apply(h, damping, x, y),
+            |r, z| self.precondition(r, z),
+            rhs,
+            x,
+            self.tolerance,
+            self.max_iterations,
+            &mut work,
+        );
+        self.work = work;
+        match outcome {
+            CgOutcome::Converged(iterations) => {
+                self.last_iterations = iterations;
+                Ok(())
             }
-            let alpha = rz / p_ap;
-            for (xi, pi) in x.iter_mut().zip(&self.p) {
-                *xi += alpha * pi;
-            }
-            for (ri, api) in self.r.iter_mut().zip(&self.ap) {
-                *ri -= alpha * api;
-            }
-            if dot(&self.r, &self.r).sqrt() <= self.tolerance * b_norm {
-                // The recurrence drifts from the true residual in floating point; accept
-                // only when b − A x itself is small, else restart from the true residual.
-                Self::apply(h, damping, x, &mut self.ap);
-                for ((ri, bi), api) in self.r.iter_mut().zip(rhs).zip(&self.ap) {
-                    *ri = bi - api;
-                }
-                if dot(&self.r, &self.r).sqrt() <= self.tolerance * b_norm {
-                    self.last_iterations = iterations;
-                    return Ok(());
-                }
-                self.precondition();
-                self.p.copy_from_slice(&self.z);
-                rz = dot(&self.r, &self.z);
-                continue;
-            }
-            self.precondition();
-            let rz_next = dot(&self.r, &self.z);
-            let beta = rz_next / rz;
-            rz = rz_next;
-            for (pi, zi) in self.p.iter_mut().zip(&self.z) {
-                *pi = zi + beta * *pi;
+            CgOutcome::Stopped {
+                iterations,
+                residual,
+                ..
+            } => {
+                self.last_iterations = iterations;
+                Err(LinearSolverError::NotConverged {
+                    iterations,
+                    residual,
+                })
             }
         }
-        self.last_iterations = iterations;
-        Self::apply(h, damping, x, &mut self.ap);
-        let residual = rhs
-            .iter()
-            .zip(&self.ap)
-            .map(|(b, a)| (b - a) * (b - a))
-            .sum::<f64>()
-            .sqrt()
-            / b_norm;
-        Err(LinearSolverError::NotConverged {
-            iterations,
-            residual,
-        })
     }
 }
 
@@ -341,7 +424,7 @@ mod tests {
         // [[4, 2, 0], [2, 5, 1], [0, 1, 3]] (column-major, lower part used).
         let m = [4.0, 2.0, 0.0, 2.0, 5.0, 1.0, 0.0, 1.0, 3.0];
         let mut l = m;
-        assert!(cholesky_in_place(&mut l, 3));
+        assert!(cholesky_in_place(&mut l, 3).is_ok());
         let b = [1.0, -2.0, 0.5];
         let mut z = b;
         cholesky_solve(&l, 3, &mut z);
@@ -350,6 +433,6 @@ mod tests {
             assert!((row - b[i]).abs() < 1e-14, "row {i}: {row} vs {}", b[i]);
         }
         let mut indefinite = [1.0, 2.0, 2.0, 1.0];
-        assert!(!cholesky_in_place(&mut indefinite, 2));
+        assert_eq!(cholesky_in_place(&mut indefinite, 2), Err(1));
     }
 }

@@ -1,0 +1,1022 @@
+//! Schur complement solvers: eliminate a set of mutually unconnected variable blocks (points
+//! in bundle adjustment, landmarks in SLAM) and solve the reduced system of the rest.
+//!
+//! Order the unknowns as (y, z), y the blocks that stay and z the eliminated ones, and write
+//! the damped system as
+//!
+//! ```text
+//! [ A  W ] [x_y]   [b_y]
+//! [ Wᵀ C ] [x_z] = [b_z]
+//! ```
+//!
+//! with C block diagonal because no two eliminated blocks share an entry of H. Then
+//! (Triggs, McLauchlan, Hartley & Fitzgibbon 2000, "Bundle adjustment — a modern synthesis",
+//! §6.1; Agarwal, Snavely, Seitz & Szeliski 2010, "Bundle adjustment in the large", §3)
+//!
+//! S x_y = b_y − W C⁻¹ b_z with S = A − W C⁻¹ Wᵀ, and x_z = C⁻¹ (b_z − Wᵀ x_y).
+//!
+//! Each eliminated block's C_e is factorised C_e = L Lᵀ once per solve and its couplings W_e
+//! are replaced by Y_e = W_e L⁻ᵀ, so that W_e C_e⁻¹ W_eᵀ = Y_e Y_eᵀ and both substitutions
+//! need only L. The damping is the diagonal the optimiser passes: its entries of the
+//! eliminated blocks go into C, the others into A, so the step is exactly that of the full
+//! damped system.
+
+use super::SparseSystem;
+use super::cholesky::{check_damping, check_rhs, check_system};
+use super::pcg::{
+    CgOutcome, CgWork, backward_substitute, cholesky_in_place, cholesky_solve, conjugate_gradients,
+    forward_substitute,
+};
+use super::{DenseCholesky, JacobianSystem, LinearSolver, LinearSolverError, SparseCholesky};
+
+/// Which variable blocks (the blocks of [`SparseSystem::block_offsets`]) a Schur solver
+/// eliminates.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum SchurOrdering {
+    /// Every block whose neighbours in H all have a larger dimension: the points of bundle
+    /// adjustment (3) next to cameras (6 or 9), the landmarks of SLAM next to poses. No two
+    /// such blocks can be neighbours, so the set is independent by construction. With no such
+    /// block nothing is eliminated and the solver factorises H itself.
+    #[default]
+    Auto,
+    /// These block indices, which must be pairwise unconnected in H
+    /// ([`LinearSolverError::Invalid`] otherwise, from `analyze`).
+    /// [`Problem::block_indices`](crate::Problem::block_indices) gives the index of a key.
+    Blocks(Vec<usize>),
+}
+
+/// One eliminated block.
+#[derive(Clone, Copy, Debug)]
+struct Eliminated {
+    /// Its first scalar in H.
+    start: usize,
+    dim: usize,
+    /// Start of its C (dim × dim, column-major) in `Elimination::c`.
+    c_off: usize,
+    /// Its couplings: `couplings[first..last]`, sorted by kept block.
+    couplings: (usize, usize),
+}
+
+/// A block of W: the entries between a kept block and an eliminated one.
+#[derive(Clone, Copy, Debug)]
+struct Coupling {
+    /// The kept block, numbered among the kept blocks.
+    kept: usize,
+    /// Start of its W (dim(kept) × dim(eliminated), column-major) in `Elimination::w`.
+    w_off: usize,
+}
+
+/// The `dest` of an entry of A (both of its blocks kept).
+const KEPT: usize = usize::MAX;
+
+/// The partition of H into A, W and C for a set of eliminated blocks, built once per pattern,
+/// and the numeric buffers it fills on every solve.
+#[derive(Clone, Debug, Default)]
+struct Elimination {
+    n: usize,
+    /// Scalar of H → its index in the reduced system, `usize::MAX` for an eliminated one.
+    reduced_index: Vec<usize>,
+    /// Reduced block offsets (the kept blocks, in H's order).
+    kept_offsets: Vec<usize>,
+    /// Reduced scalar → its kept block.
+    kept_block: Vec<usize>,
+    eliminated: Vec<Eliminated>,
+    couplings: Vec<Coupling>,
+    /// For each stored entry of H: its slot in `c` (below `c.len()`) or in `w` (offset by
+    /// `c.len()`), or `KEPT` for an entry of A.
+    dest: Vec<usize>,
+    /// The entries of A: (reduced row, reduced column, index in H's values), row ≥ column.
+    kept_entries: Vec<(usize, usize, usize)>,
+    /// The eliminated blocks' C, then their Cholesky factors L.
+    c: Vec<f64>,
+    /// The couplings' W, then Y = W L⁻ᵀ.
+    w: Vec<f64>,
+    /// L⁻¹ b_z of the current solve, the eliminated blocks one after the other.
+    z: Vec<f64>,
+    /// Start of each eliminated block in `z`.
+    z_off: Vec<usize>,
+}
+
+impl Elimination {
+    /// Partitions the pattern of `h` for `ordering`.
+    fn new(h: &SparseSystem, ordering: &SchurOrdering) -> Result<Self, LinearSolverError> {
+        check_system(h)?;
+        let n = h.n;
+        let offsets: Vec<usize> = if h.block_offsets.is_empty() {
+            (0..=n).collect()
+        } else {
+            h.block_offsets.clone()
+        };
+        let valid = offsets.first() == Some(&0)
+            && offsets.last() == Some(&n)
+            && offsets.windows(2).all(|w| w[0] < w[1]);
+        if !valid && n > 0 {
+            return Err(LinearSolverError::Invalid(
+                "block_offsets must increase strictly from 0 to n".into(),
+            ));
+        }
+        let nb = offsets.len().saturating_sub(1);
+        let dim = |b: usize| offsets[b + 1] - offsets[b];
+        let mut block_of = vec![0; n];
+        for b in 0..nb {
+            block_of[offsets[b]..offsets[b + 1]].fill(b);
+        }
+        let entries = || {
+            (0..n).flat_map(move |j| {
+                (h.col_ptr[j]..h.col_ptr[j + 1]).map(move |p| (h.row_idx[p], j, p))
+            })
+        };
+        let mut eliminate = vec![false; nb];
+        match ordering {
+            SchurOrdering::Auto => {
+                let mut smallest_neighbour = vec![usize::MAX; nb];
+                for (i, j, _) in entries() {
+                    let (bi, bj) = (block_of[i], block_of[j]);
+                    if bi != bj {
+                        smallest_neighbour[bi] = smallest_neighbour[bi].min(dim(bj));
+                        smallest_neighbour[bj] = smallest_neighbour[bj].min(dim(bi));
+                    }
+                }
+                for b in 0..nb {
+                    eliminate[b] = smallest_neighbour[b] > dim(b);
+                }
+            }
+            SchurOrdering::Blocks(blocks) => {
+                for &b in blocks {
+                    if b >= nb {
+                        return Err(LinearSolverError::Invalid(format!(
+                            "block {b} to eliminate is outside the system's {nb} blocks"
+                        )));
+                    }
+                    if std::mem::replace(&mut eliminate[b], true) {
+                        return Err(LinearSolverError::Invalid(format!(
+                            "block {b} is listed twice for elimination"
+                        )));
+                    }
+                }
+            }
+        }
+        // Number the kept scalars in H's order, so the reduced system keeps H's lower
+        // triangle as its lower triangle.
+        let mut reduced_index = vec![usize::MAX; n];
+        let mut kept_offsets = vec![0];
+        let mut kept_block = vec![usize::MAX; nb];
+        let mut eliminated = Vec::new();
+        let mut elim_index = vec![usize::MAX; nb];
+        let mut next = 0;
+        let mut c_len = 0;
+        for b in 0..nb {
+            if eliminate[b] {
+                elim_index[b] = eliminated.len();
+                eliminated.push(Eliminated {
+                    start: offsets[b],
+                    dim: dim(b),
+                    c_off: c_len,
+                    couplings: (0, 0),
+                });
+                c_len += dim(b) * dim(b);
+            } else {
+                kept_block[b] = kept_offsets.len() - 1;
+                for (s, r) in reduced_index[offsets[b]..offsets[b + 1]]
+                    .iter_mut()
+                    .enumerate()
+                {
+                    *r = next + s;
+                }
+                next += dim(b);
+                kept_offsets.push(next);
+            }
+        }
+        let mut pairs = Vec::new();
+        for (i, j, _) in entries() {
+            let (bi, bj) = (block_of[i], block_of[j]);
+            match (eliminate[bi], eliminate[bj]) {
+                (true, true) if bi != bj => {
+                    return Err(LinearSolverError::Invalid(format!(
+                        "blocks {bj} and {bi} are both eliminated but share an entry of H \
+                         (row {i}, column {j}); the eliminated blocks must be unconnected"
+                    )));
+                }
+                (true, false) => pairs.push((elim_index[bi], kept_block[bj])),
+                (false, true) => pairs.push((elim_index[bj], kept_block[bi])),
+                _ => {}
+            }
+        }
+        pairs.sort_unstable();
+        pairs.dedup();
+        let mut couplings = Vec::with_capacity(pairs.len());
+        let mut w_len = 0;
+        let mut k = 0;
+        for (e, block) in eliminated.iter_mut().enumerate() {
+            let first = couplings.len();
+            while k < pairs.len() && pairs[k].0 == e {
+                let kept = pairs[k].1;
+                couplings.push(Coupling { kept, w_off: w_len });
+                w_len += (kept_offsets[kept + 1] - kept_offsets[kept]) * block.dim;
+                k += 1;
+            }
+            block.couplings = (first, couplings.len());
+        }
+        let coupling_of = |e: usize, kept: usize| {
+            let (first, last) = eliminated[e].couplings;
+            let found = couplings[first..last].partition_point(|c| c.kept < kept);
+            couplings[first + found]
+        };
+        let mut dest = vec![KEPT; h.values.len()];
+        let mut kept_entries = Vec::new();
+        for (i, j, p) in entries() {
+            let (bi, bj) = (block_of[i], block_of[j]);
+            let (li, lj) = (i - offsets[bi], j - offsets[bj]);
+            dest[p] = match (eliminate[bi], eliminate[bj]) {
+                (true, true) => {
+                    let e = &eliminated[elim_index[bi]];
+                    e.c_off + lj * e.dim + li
+                }
+                (false, true) => {
+                    let c = coupling_of(elim_index[bj], kept_block[bi]);
+                    c_len + c.w_off + lj * dim(bi) + li
+                }
+                (true, false) => {
+                    let c = coupling_of(elim_index[bi], kept_block[bj]);
+                    c_len + c.w_off + li * dim(bj) + lj
+                }
+                (false, false) => {
+                    kept_entries.push((reduced_index[i], reduced_index[j], p));
+                    KEPT
+                }
+            };
+        }
+        let mut kept_of_reduced = vec![0; next];
+        for k in 0..kept_offsets.len() - 1 {
+            kept_of_reduced[kept_offsets[k]..kept_offsets[k + 1]].fill(k);
+        }
+        let mut z_off = Vec::with_capacity(eliminated.len());
+        let mut z_len = 0;
+        for e in &eliminated {
+            z_off.push(z_len);
+            z_len += e.dim;
+        }
+        Ok(Self {
+            n,
+            reduced_index,
+            kept_offsets,
+            kept_block: kept_of_reduced,
+            eliminated,
+            couplings,
+            dest,
+            kept_entries,
+            c: vec![0.0; c_len],
+            w: vec![0.0; w_len],
+            z: vec![0.0; z_len],
+            z_off,
+        })
+    }
+
+    /// The dimension of the reduced system.
+    fn reduced_dim(&self) -> usize {
+        self.kept_offsets.last().copied().unwrap_or(0)
+    }
+
+    /// The column of H of reduced column `r` (for error messages).
+    fn original_column(&self, r: usize) -> usize {
+        self.reduced_index.iter().position(|&k| k == r).unwrap_or(r)
+    }
+
+    /// The rows of kept block `k` in the reduced system.
+    fn kept_range(&self, k: usize) -> std::ops::Range<usize> {
+        self.kept_offsets[k]..self.kept_offsets[k + 1]
+    }
+
+    /// Fills C (damped) and W from `h`, factorises every C_e = L Lᵀ, turns W_e into
+    /// Y_e = W_e L⁻ᵀ and computes L⁻¹ b_z.
+    fn factorize(
+        &mut self,
+        h: &SparseSystem,
+        damping: &[f64],
+        rhs: &[f64],
+    ) -> Result<(), LinearSolverError> {
+        if h.n != self.n || h.values.len() != self.dest.len() {
+            return Err(LinearSolverError::Invalid(
+                "the system's pattern differs from the analysed one; call analyze again".into(),
+            ));
+        }
+        check_damping(h.n, damping)?;
+        let c_len = self.c.len();
+        // Zeroed first: a pattern may leave parts of a block out, and the buffers hold the
+        // previous solve's factors.
+        self.c.fill(0.0);
+        self.w.fill(0.0);
+        for (&d, &v) in self.dest.iter().zip(&h.values) {
+            if d == KEPT {
+                continue;
+            }
+            if d < c_len {
+                self.c[d] = v;
+            } else {
+                self.w[d - c_len] = v;
+            }
+        }
+        for (e, block) in self.eliminated.iter().enumerate() {
+            let s = block.dim;
+            let l = &mut self.c[block.c_off..block.c_off + s * s];
+            if !damping.is_empty() {
+                for k in 0..s {
+                    l[k * s + k] += damping[block.start + k];
+                }
+            }
+            cholesky_in_place(l, s).map_err(|k| LinearSolverError::NotPositiveDefinite {
+                column: block.start + k,
+            })?;
+            for c in &self.couplings[block.couplings.0..block.couplings.1] {
+                let dk = self.kept_offsets[c.kept + 1] - self.kept_offsets[c.kept];
+                let w = &mut self.w[c.w_off..c.w_off + dk * s];
+                // Each row y of Y = W L⁻ᵀ solves L yᵀ = wᵀ: forward substitution on a
+                // strided row of the column-major W.
+                for r in 0..dk {
+                    for j in 0..s {
+                        let mut v = w[j * dk + r];
+                        for t in 0..j {
+                            v -= l[t * s + j] * w[t * dk + r];
+                        }
+                        w[j * dk + r] = v / l[j * s + j];
+                    }
+                }
+            }
+            let z = &mut self.z[self.z_off[e]..self.z_off[e] + s];
+            z.copy_from_slice(&rhs[block.start..block.start + s]);
+            forward_substitute(l, s, z);
+        }
+        Ok(())
+    }
+
+    /// The eliminated blocks with their factors, Y blocks and L⁻¹ b_z.
+    fn blocks(&self) -> impl Iterator<Item = (usize, &[f64], &[Coupling])> + '_ {
+        self.eliminated.iter().enumerate().map(|(e, b)| {
+            (
+                e,
+                &self.c[b.c_off..b.c_off + b.dim * b.dim],
+                &self.couplings[b.couplings.0..b.couplings.1],
+            )
+        })
+    }
+
+    /// The Y block of coupling `c` of an eliminated block of dimension `s`, with its rows.
+    fn y(&self, c: &Coupling, s: usize) -> (&[f64], usize) {
+        let dk = self.kept_offsets[c.kept + 1] - self.kept_offsets[c.kept];
+        (&self.w[c.w_off..c.w_off + dk * s], dk)
+    }
+
+    /// The reduced right-hand side b_y − W C⁻¹ b_z = b_y − Σ_e Y_e (L⁻¹ b_z,e).
+    fn reduced_rhs(&self, rhs: &[f64], out: &mut [f64]) {
+        for (i, &r) in self.reduced_index.iter().enumerate() {
+            if r != usize::MAX {
+                out[r] = rhs[i];
+            }
+        }
+        for (e, _, couplings) in self.blocks() {
+            let s = self.eliminated[e].dim;
+            let z = &self.z[self.z_off[e]..self.z_off[e] + s];
+            for c in couplings {
+                let (y, dk) = self.y(c, s);
+                let out = &mut out[self.kept_range(c.kept)];
+                for (t, zt) in z.iter().enumerate() {
+                    for (o, yv) in out.iter_mut().zip(&y[t * dk..(t + 1) * dk]) {
+                        *o -= yv * zt;
+                    }
+                }
+            }
+        }
+    }
+
+    /// x_z = L⁻ᵀ (L⁻¹ b_z − Σ Yᵀ x_y), and x_y copied into H's numbering.
+    fn back_substitute(&self, reduced: &[f64], x: &mut [f64]) {
+        for (i, &r) in self.reduced_index.iter().enumerate() {
+            if r != usize::MAX {
+                x[i] = reduced[r];
+            }
+        }
+        for (e, l, couplings) in self.blocks() {
+            let block = &self.eliminated[e];
+            let s = block.dim;
+            let out = &mut x[block.start..block.start + s];
+            out.copy_from_slice(&self.z[self.z_off[e]..self.z_off[e] + s]);
+            for c in couplings {
+                let (y, dk) = self.y(c, s);
+                let xk = &reduced[self.kept_range(c.kept)];
+                for (t, o) in out.iter_mut().enumerate() {
+                    *o -= dot(&y[t * dk..(t + 1) * dk], xk);
+                }
+            }
+            backward_substitute(l, s, out);
+        }
+    }
+
+    /// y ← y − Σ_e Y_e Y_eᵀ x: the Schur term W C⁻¹ Wᵀ applied to the reduced vector x
+    /// (`t` is scratch).
+    fn subtract_schur_product(&self, x: &[f64], y: &mut [f64], t: &mut Vec<f64>) {
+        for (e, _, couplings) in self.blocks() {
+            let s = self.eliminated[e].dim;
+            t.clear();
+            t.resize(s, 0.0);
+            for c in couplings {
+                let (yb, dk) = self.y(c, s);
+                let xb = &x[self.kept_range(c.kept)];
+                for (j, tj) in t.iter_mut().enumerate() {
+                    *tj += dot(&yb[j * dk..(j + 1) * dk], xb);
+                }
+            }
+            for c in couplings {
+                let (ya, dk) = self.y(c, s);
+                let out = &mut y[self.kept_range(c.kept)];
+                for (j, tj) in t.iter().enumerate() {
+                    for (o, v) in out.iter_mut().zip(&ya[j * dk..(j + 1) * dk]) {
+                        *o -= v * tj;
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// The explicit reduced system S in the lower-CSC form of [`SparseSystem`], with where every
+/// piece of A and of every Y Yᵀ product lands in it.
+#[derive(Debug, Default)]
+struct ReducedSystem {
+    s: SparseSystem,
+    /// Per kept block column b: the row blocks present below the diagonal, sorted, with
+    /// their offsets within the column (after the diagonal block).
+    rows: Vec<Vec<(usize, usize)>>,
+    /// `kept_entries[k]`'s position in `s.values`.
+    kept_pos: Vec<usize>,
+}
+
+impl ReducedSystem {
+    /// The pattern of S: every pair of kept blocks when `full` (the dense reduced camera
+    /// matrix), else the pairs that share an entry of A or an eliminated block.
+    fn new(elim: &Elimination, full: bool) -> Self {
+        let nk = elim.kept_offsets.len() - 1;
+        let dim = |k: usize| elim.kept_offsets[k + 1] - elim.kept_offsets[k];
+        let mut below: Vec<Vec<usize>> = vec![Vec::new(); nk];
+        if full {
+            for (b, rows) in below.iter_mut().enumerate() {
+                rows.extend(b + 1..nk);
+            }
+        } else {
+            for &(i, j, _) in &elim.kept_entries {
+                let (a, b) = (elim.kept_block[i], elim.kept_block[j]);
+                if a != b {
+                    below[b].push(a);
+                }
+            }
+            for (_, _, couplings) in elim.blocks() {
+                for (x, ca) in couplings.iter().enumerate() {
+                    for cb in &couplings[..x] {
+                        below[cb.kept].push(ca.kept);
+                    }
+                }
+            }
+            for rows in &mut below {
+                rows.sort_unstable();
+                rows.dedup();
+            }
+        }
+        let mut s = SparseSystem {
+            n: elim.reduced_dim(),
+            col_ptr: vec![0],
+            block_offsets: elim.kept_offsets.clone(),
+            ..Default::default()
+        };
+        let mut rows = Vec::with_capacity(nk);
+        for (b, list) in below.iter().enumerate() {
+            let mut within = 0;
+            let col_rows: Vec<(usize, usize)> = list
+                .iter()
+                .map(|&a| {
+                    let base = within;
+                    within += dim(a);
+                    (a, base)
+                })
+                .collect();
+            for c in elim.kept_range(b) {
+                s.diag.push(s.row_idx.len());
+                s.row_idx.extend(c..elim.kept_offsets[b + 1]);
+                for &a in list {
+                    s.row_idx.extend(elim.kept_range(a));
+                }
+                s.col_ptr.push(s.row_idx.len());
+            }
+            rows.push(col_rows);
+        }
+        s.values = vec![0.0; s.row_idx.len()];
+        let mut reduced = Self {
+            s,
+            rows,
+            kept_pos: Vec::new(),
+        };
+        reduced.kept_pos = elim
+            .kept_entries
+            .iter()
+            .map(|&(i, j, _)| {
+                let (a, b) = (elim.kept_block[i], elim.kept_block[j]);
+                let start = reduced.column_start(elim, a, b, j - elim.kept_offsets[b]);
+                start + (i - elim.kept_offsets[a])
+            })
+            .collect();
+        reduced
+    }
+
+    /// The index in `s.values` of row 0 of block `a` in local column `c` of block `b`
+    /// (a ≥ b; for a = b only rows ≥ c exist).
+    fn column_start(&self, elim: &Elimination, a: usize, b: usize, c: usize) -> usize {
+        let ptr = self.s.col_ptr[elim.kept_offsets[b] + c];
+        if a == b {
+            return ptr - c;
+        }
+        let db = elim.kept_offsets[b + 1] - elim.kept_offsets[b];
+        let list = &self.rows[b];
+        let at = list.partition_point(|&(r, _)| r < a);
+        ptr + (db - c) + list[at].1
+    }
+
+    /// S = A + D_y − Σ_e Y_e Y_eᵀ into `s.values`.
+    fn assemble(&mut self, elim: &Elimination, h: &SparseSystem, damping: &[f64]) {
+        let values = &mut self.s.values;
+        values.fill(0.0);
+        for (&(_, _, p), &q) in elim.kept_entries.iter().zip(&self.kept_pos) {
+            values[q] += h.values[p];
+        }
+        if !damping.is_empty() {
+            for (i, &r) in elim.reduced_index.iter().enumerate() {
+                if r != usize::MAX {
+                    values[self.s.diag[r]] += damping[i];
+                }
+            }
+        }
+        for (e, _, couplings) in elim.blocks() {
+            let s = elim.eliminated[e].dim;
+            for (x, ca) in couplings.iter().enumerate() {
+                let (ya, da) = elim.y(ca, s);
+                for cb in &couplings[..=x] {
+                    let (yb, db) = elim.y(cb, s);
+                    for c in 0..db {
+                        let start = self.column_start(elim, ca.kept, cb.kept, c);
+                        let first = if ca.kept == cb.kept { c } else { 0 };
+                        for r in first..da {
+                            let v: f64 = (0..s).map(|t| ya[t * da + r] * yb[t * db + c]).sum();
+                            self.s.values[start + r] -= v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The part [`DenseSchur`] and [`SparseSchur`] share: eliminate, assemble S explicitly, solve
+/// it with `inner` (analysed once per pattern), back-substitute.
+struct ExplicitSchur<S> {
+    ordering: SchurOrdering,
+    full: bool,
+    inner: S,
+    elim: Elimination,
+    reduced: ReducedSystem,
+    rhs: Vec<f64>,
+    x: Vec<f64>,
+}
+
+impl<S: LinearSolver> ExplicitSchur<S> {
+    fn new(ordering: SchurOrdering, full: bool, inner: S) -> Self {
+        Self {
+            ordering,
+            full,
+            inner,
+            elim: Elimination::default(),
+            reduced: ReducedSystem::default(),
+            rhs: Vec::new(),
+            x: Vec::new(),
+        }
+    }
+
+    fn analyze(&mut self, h: &SparseSystem) -> Result<(), LinearSolverError> {
+        self.elim = Elimination::new(h, &self.ordering)?;
+        self.reduced = ReducedSystem::new(&self.elim, self.full);
+        let nk = self.elim.reduced_dim();
+        if nk > 0 {
+            self.inner.analyze(&self.reduced.s, None)?;
+        }
+        self.rhs = vec![0.0; nk];
+        self.x = vec![0.0; nk];
+        Ok(())
+    }
+
+    fn solve(
+        &mut self,
+        h: &SparseSystem,
+        damping: &[f64],
+        rhs: &[f64],
+        x: &mut [f64],
+    ) -> Result<(), LinearSolverError> {
+        check_rhs(h.n, rhs, x)?;
+        self.elim.factorize(h, damping, rhs)?;
+        if !self.x.is_empty() {
+            self.reduced.assemble(&self.elim, h, damping);
+            self.elim.reduced_rhs(rhs, &mut self.rhs);
+            // The reduced system carries its damping already, and its pivots are numbered
+            // among the kept unknowns: map a failing one back to H's numbering.
+            self.inner
+                .solve(&self.reduced.s, None, &[], &self.rhs, &mut self.x)
+                .map_err(|e| match e {
+                    LinearSolverError::NotPositiveDefinite { column } => {
+                        LinearSolverError::NotPositiveDefinite {
+                            column: self.elim.original_column(column),
+                        }
+                    }
+                    LinearSolverError::Singular { column } => LinearSolverError::Singular {
+                        column: self.elim.original_column(column),
+                    },
+                    other => other,
+                })?;
+        }
+        self.elim.back_substitute(&self.x, x);
+        Ok(())
+    }
+}
+
+/// Defines a Schur solver on [`ExplicitSchur`] with its inner solver.
+macro_rules! explicit_schur_solver {
+    ($(#[$doc:meta])* $name:ident, $inner:ty, $full:expr, $label:literal) => {
+        $(#[$doc])*
+        pub struct $name {
+            schur: ExplicitSchur<$inner>,
+        }
+
+        impl Default for $name {
+            /// [`SchurOrdering::Auto`].
+            fn default() -> Self {
+                Self::new(SchurOrdering::Auto)
+            }
+        }
+
+        impl std::fmt::Debug for $name {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.debug_struct(stringify!($name))
+                    .field("ordering", &self.schur.ordering)
+                    .field("eliminated_blocks", &self.schur.elim.eliminated.len())
+                    .field("reduced_dim", &self.schur.elim.reduced_dim())
+                    .finish_non_exhaustive()
+            }
+        }
+
+        impl $name {
+            /// A solver that eliminates the blocks `ordering` names.
+            pub fn new(ordering: SchurOrdering) -> Self {
+                Self {
+                    schur: ExplicitSchur::new(ordering, $full, <$inner>::default()),
+                }
+            }
+
+            /// The number of blocks the last analysis eliminated.
+            pub fn eliminated_blocks(&self) -> usize {
+                self.schur.elim.eliminated.len()
+            }
+
+            /// The dimension of the reduced system of the last analysis.
+            pub fn reduced_dim(&self) -> usize {
+                self.schur.elim.reduced_dim()
+            }
+        }
+
+        impl LinearSolver for $name {
+            fn name(&self) -> &'static str {
+                $label
+            }
+
+            fn analyze(
+                &mut self,
+                h: &SparseSystem,
+                _j: Option<&JacobianSystem>,
+            ) -> Result<(), LinearSolverError> {
+                self.schur.analyze(h)
+            }
+
+            fn solve(
+                &mut self,
+                h: &SparseSystem,
+                _j: Option<&JacobianSystem>,
+                damping: &[f64],
+                rhs: &[f64],
+                x: &mut [f64],
+            ) -> Result<(), LinearSolverError> {
+                self.schur.solve(h, damping, rhs, x)
+            }
+        }
+    };
+}
+
+explicit_schur_solver! {
+    /// The Schur complement with the reduced system S stored dense and factorised by dense
+    /// Cholesky ([`DenseCholesky`]): Ceres' DENSE_SCHUR, for up to a few hundred cameras,
+    /// where S is nearly full anyway. Memory n_y², time n_y³/3 per solve for the reduced
+    /// dimension n_y, plus the elimination, linear in the observations.
+    DenseSchur,
+    DenseCholesky,
+    true,
+    "dense-schur"
+}
+
+explicit_schur_solver! {
+    /// The Schur complement with the reduced system S stored sparse (the pairs of kept blocks
+    /// that share an eliminated block or an entry of H) and factorised by
+    /// [`SparseCholesky`]: its AMD ordering and symbolic analysis are computed once per
+    /// pattern in `analyze` and every solve refactorises numerically. Ceres' SPARSE_SCHUR, for
+    /// many cameras that each see a small part of the scene.
+    SparseSchur,
+    SparseCholesky,
+    false,
+    "sparse-schur"
+}
+
+/// The default cap on conjugate-gradient iterations (Ceres' `max_linear_solver_iterations`).
+const DEFAULT_MAX_ITERATIONS: usize = 500;
+/// The default relative residual of the reduced system.
+const DEFAULT_TOLERANCE: f64 = 1e-6;
+
+/// Conjugate gradients on the reduced system S x_y = b_y − W C⁻¹ b_z without forming S:
+/// each product is S v = (A + D_y) v − Σ_e Y_e (Y_eᵀ v), linear in the observations
+/// (Agarwal, Snavely, Seitz & Szeliski 2010, §4, "implicit-schur"), then the eliminated blocks
+/// by back-substitution. Ceres' ITERATIVE_SCHUR.
+///
+/// The preconditioner is Schur-Jacobi (ibid. §5): the block diagonal of S,
+/// A_kk + D_k − Σ_e Y_ek Y_ekᵀ for each kept block k, factorised by Cholesky (a block whose
+/// factorisation fails falls back to its scalar diagonal).
+///
+/// It stops at ‖b − S x‖ ≤ `tolerance` · ‖b‖ (default 1e-6) or after `max_iterations`
+/// (default 500). As in Ceres, an iterate that has not reached the tolerance is still
+/// returned as the step (an inexact Newton step: every conjugate-gradient iterate lowers the
+/// quadratic model), so the optimiser's own acceptance test decides; only a breakdown in the
+/// first iteration (S not positive definite) is an error,
+/// [`LinearSolverError::NotConverged`].
+pub struct IterativeSchur {
+    ordering: SchurOrdering,
+    max_iterations: usize,
+    tolerance: f64,
+    elim: Elimination,
+    /// Per kept block: the Schur-Jacobi block (then its factor), column-major.
+    precond: Vec<f64>,
+    precond_off: Vec<usize>,
+    precond_ok: Vec<bool>,
+    inv_diag: Vec<f64>,
+    rhs: Vec<f64>,
+    x: Vec<f64>,
+    work: CgWork,
+    last_iterations: usize,
+}
+
+impl std::fmt::Debug for IterativeSchur {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("IterativeSchur")
+            .field("ordering", &self.ordering)
+            .field("max_iterations", &self.max_iterations)
+            .field("tolerance", &self.tolerance)
+            .field("eliminated_blocks", &self.elim.eliminated.len())
+            .field("reduced_dim", &self.elim.reduced_dim())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Default for IterativeSchur {
+    /// [`SchurOrdering::Auto`].
+    fn default() -> Self {
+        Self::new(SchurOrdering::Auto)
+    }
+}
+
+impl IterativeSchur {
+    /// A solver that eliminates the blocks `ordering` names, with the default tolerance and
+    /// iteration cap.
+    pub fn new(ordering: SchurOrdering) -> Self {
+        Self {
+            ordering,
+            max_iterations: DEFAULT_MAX_ITERATIONS,
+            tolerance: DEFAULT_TOLERANCE,
+            elim: Elimination::default(),
+            precond: Vec::new(),
+            precond_off: Vec::new(),
+            precond_ok: Vec::new(),
+            inv_diag: Vec::new(),
+            rhs: Vec::new(),
+            x: Vec::new(),
+            work: CgWork::default(),
+            last_iterations: 0,
+        }
+    }
+
+    /// Sets the maximum number of conjugate-gradient iterations (default 500).
+    #[must_use]
+    pub fn with_max_iterations(mut self, max_iterations: usize) -> Self {
+        self.max_iterations = max_iterations;
+        self
+    }
+
+    /// Sets the relative residual of the reduced system at which to stop (default 1e-6).
+    #[must_use]
+    pub fn with_tolerance(mut self, tolerance: f64) -> Self {
+        self.tolerance = tolerance;
+        self
+    }
+
+    /// The number of conjugate-gradient iterations of the last solve.
+    pub fn last_iterations(&self) -> usize {
+        self.last_iterations
+    }
+
+    /// The number of blocks the last analysis eliminated.
+    pub fn eliminated_blocks(&self) -> usize {
+        self.elim.eliminated.len()
+    }
+
+    /// The Schur-Jacobi blocks of S, factorised.
+    fn build_preconditioner(&mut self, h: &SparseSystem, damping: &[f64]) {
+        let elim = &self.elim;
+        let nk = elim.kept_offsets.len() - 1;
+        self.precond.fill(0.0);
+        let kept_block = &elim.kept_block;
+        let local = |k: usize, i: usize, j: usize| {
+            let (o, d) = (
+                elim.kept_offsets[k],
+                elim.kept_offsets[k + 1] - elim.kept_offsets[k],
+            );
+            self.precond_off[k] + (j - o) * d + (i - o)
+        };
+        for &(i, j, p) in &elim.kept_entries {
+            if kept_block[i] == kept_block[j] {
+                self.precond[local(kept_block[i], i, j)] += h.values[p];
+            }
+        }
+        if !damping.is_empty() {
+            for (i, &r) in elim.reduced_index.iter().enumerate() {
+                if r != usize::MAX {
+                    self.precond[local(kept_block[r], r, r)] += damping[i];
+                }
+            }
+        }
+        for (e, _, couplings) in elim.blocks() {
+            let s = elim.eliminated[e].dim;
+            for c in couplings {
+                let (y, dk) = elim.y(c, s);
+                let off = self.precond_off[c.kept];
+                for col in 0..dk {
+                    for row in col..dk {
+                        let v: f64 = (0..s).map(|t| y[t * dk + row] * y[t * dk + col]).sum();
+                        self.precond[off + col * dk + row] -= v;
+                    }
+                }
+            }
+        }
+        for k in 0..nk {
+            let d = elim.kept_offsets[k + 1] - elim.kept_offsets[k];
+            let block = &mut self.precond[self.precond_off[k]..self.precond_off[k] + d * d];
+            for (l, inv) in self.inv_diag[elim.kept_range(k)].iter_mut().enumerate() {
+                let v = block[l * d + l];
+                // Any positive scaling keeps M positive definite; 1 where the diagonal
+                // itself is unusable.
+                *inv = if v > 0.0 && v.is_finite() {
+                    1.0 / v
+                } else {
+                    1.0
+                };
+            }
+            self.precond_ok[k] = cholesky_in_place(block, d).is_ok();
+        }
+    }
+
+    /// z = M⁻¹ r with the Schur-Jacobi blocks.
+    fn precondition(&self, r: &[f64], z: &mut [f64]) {
+        for k in 0..self.elim.kept_offsets.len() - 1 {
+            let range = self.elim.kept_range(k);
+            let d = range.len();
+            let (r, z) = (&r[range.clone()], &mut z[range.clone()]);
+            if self.precond_ok[k] {
+                z.copy_from_slice(r);
+                let l = &self.precond[self.precond_off[k]..self.precond_off[k] + d * d];
+                cholesky_solve(l, d, z);
+            } else {
+                for ((zi, ri), w) in z.iter_mut().zip(r).zip(&self.inv_diag[range.clone()]) {
+                    *zi = ri * w;
+                }
+            }
+        }
+    }
+
+    /// y = S x = (A + D_y) x − Σ_e Y_e Y_eᵀ x.
+    fn apply(
+        elim: &Elimination,
+        h: &SparseSystem,
+        damping: &[f64],
+        x: &[f64],
+        y: &mut [f64],
+        t: &mut Vec<f64>,
+    ) {
+        y.fill(0.0);
+        for &(i, j, p) in &elim.kept_entries {
+            let v = h.values[p];
+            y[i] += v * x[j];
+            if i != j {
+                y[j] += v * x[i];
+            }
+        }
+        if !damping.is_empty() {
+            for (i, &r) in elim.reduced_index.iter().enumerate() {
+                if r != usize::MAX {
+                    y[r] += damping[i] * x[r];
+                }
+            }
+        }
+        elim.subtract_schur_product(x, y, t);
+    }
+}
+
+impl LinearSolver for IterativeSchur {
+    fn name(&self) -> &'static str {
+        "iterative-schur"
+    }
+
+    fn analyze(
+        &mut self,
+        h: &SparseSystem,
+        _j: Option<&JacobianSystem>,
+    ) -> Result<(), LinearSolverError> {
+        self.elim = Elimination::new(h, &self.ordering)?;
+        let nk = self.elim.reduced_dim();
+        let blocks = self.elim.kept_offsets.len() - 1;
+        self.precond_off.clear();
+        let mut len = 0;
+        for k in 0..blocks {
+            self.precond_off.push(len);
+            len += self.elim.kept_range(k).len().pow(2);
+        }
+        self.precond = vec![0.0; len];
+        self.precond_ok = vec![false; blocks];
+        self.inv_diag = vec![0.0; nk];
+        self.rhs = vec![0.0; nk];
+        self.x = vec![0.0; nk];
+        self.work = CgWork::new(nk);
+        Ok(())
+    }
+
+    fn solve(
+        &mut self,
+        h: &SparseSystem,
+        _j: Option<&JacobianSystem>,
+        damping: &[f64],
+        rhs: &[f64],
+        x: &mut [f64],
+    ) -> Result<(), LinearSolverError> {
+        check_rhs(h.n, rhs, x)?;
+        self.elim.factorize(h, damping, rhs)?;
+        self.last_iterations = 0;
+        if !self.x.is_empty() {
+            self.build_preconditioner(h, damping);
+            let mut rhs_y = std::mem::take(&mut self.rhs);
+            let mut x_y = std::mem::take(&mut self.x);
+            let mut work = std::mem::take(&mut self.work);
+            self.elim.reduced_rhs(rhs, &mut rhs_y);
+            let mut t = Vec::new();
+            let outcome = conjugate_gradients(
+                |v, y| Self::apply(&self.elim, h, damping, v, y, &mut t),
+                |r, z| self.precondition(r, z),
+                &rhs_y,
+                &mut x_y,
+                self.tolerance,
+                self.max_iterations,
+                &mut work,
+            );
+            self.rhs = rhs_y;
+            self.work = work;
+            self.last_iterations = match outcome {
+                CgOutcome::Converged(iterations) => iterations,
+                CgOutcome::Stopped {
+                    iterations,
+                    residual,
+                    breakdown,
+                } => {
+                    if breakdown && iterations <= 1 {
+                        self.x = x_y;
+                        return Err(LinearSolverError::NotConverged {
+                            iterations,
+                            residual,
+                        });
+                    }
+                    iterations
+                }
+            };
+            self.x = x_y;
+        }
+        self.elim.back_substitute(&self.x, x);
+        Ok(())
+    }
+}
