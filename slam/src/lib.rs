@@ -6,6 +6,7 @@
 //!
 //! | module | what |
 //! | --- | --- |
+//! | [`ba`] | bundle adjustment: BAL problems on Snavely cameras, reprojection errors, synthetic problems |
 //! | [`graph`] | the data model: vertices, edges, fixed ids, Vertigo's switches and robust tags |
 //! | [`io`] | g2o and TORO files, TUM/KITTI trajectories, ground-truth poses |
 //! | [`posegraph`] | graph → problem (error conventions, anchoring) and back |
@@ -19,6 +20,7 @@
 //!
 //! The `sextant` program (`src/main.rs`) puts them together.
 
+pub mod ba;
 pub mod calib;
 pub mod corrupt;
 pub mod graph;

@@ -1,5 +1,6 @@
 //! `sextant`: optimise, evaluate and draw pose graphs.
 
+mod ba_command;
 mod calibrate_command;
 
 use std::collections::BTreeMap;
@@ -52,6 +53,8 @@ enum Command {
     Simulate(calibrate_command::SimulateArgs),
     /// Estimate poses, calibration parameters and covariances from a calibration data set.
     Calibrate(calibrate_command::CalibrateArgs),
+    /// Bundle adjustment of a BAL file, with the points eliminated by a Schur complement.
+    Ba(ba_command::BaArgs),
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -213,6 +216,7 @@ fn main() -> ExitCode {
         Command::Corrupt(args) => corrupt_command(args),
         Command::Simulate(args) => calibrate_command::simulate_command(args),
         Command::Calibrate(args) => calibrate_command::calibrate_command(args),
+        Command::Ba(args) => ba_command::ba_command(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -452,6 +452,11 @@ struct ReducedSystem {
     rows: Vec<Vec<(usize, usize)>>,
     /// `kept_entries[k]`'s position in `s.values`.
     kept_pos: Vec<usize>,
+    /// For every eliminated block and every pair of its couplings (a, b), b ≤ a, in the
+    /// order [`assemble`](Self::assemble) visits them: the index of block (a, b)'s entry
+    /// (row 0, column 0) in `s.values`, or for a diagonal block that of (0, 0) too; the next
+    /// columns follow from the column lengths (see `next_column`).
+    pair_start: Vec<usize>,
 }
 
 impl ReducedSystem {
@@ -516,6 +521,7 @@ impl ReducedSystem {
             s,
             rows,
             kept_pos: Vec::new(),
+            pair_start: Vec::new(),
         };
         reduced.kept_pos = elim
             .kept_entries
@@ -526,7 +532,25 @@ impl ReducedSystem {
                 start + (i - elim.kept_offsets[a])
             })
             .collect();
+        let mut pair_start = Vec::new();
+        for (_, _, couplings) in elim.blocks() {
+            for (x, ca) in couplings.iter().enumerate() {
+                for cb in &couplings[..=x] {
+                    pair_start.push(reduced.column_start(elim, ca.kept, cb.kept, 0));
+                }
+            }
+        }
+        reduced.pair_start = pair_start;
         reduced
+    }
+
+    /// The start (as in [`column_start`](Self::column_start)) of local column c + 1 of block
+    /// `b` from that of column c: every column of a block column holds the same rows except
+    /// that the diagonal block loses one per column, so the step is the length of column c
+    /// minus one, for diagonal and off-diagonal blocks alike.
+    fn next_column(&self, elim: &Elimination, b: usize, c: usize, start: usize) -> usize {
+        let col = elim.kept_offsets[b] + c;
+        start + self.s.col_ptr[col + 1] - self.s.col_ptr[col] - 1
     }
 
     /// The index in `s.values` of row 0 of block `a` in local column `c` of block `b`
@@ -556,18 +580,29 @@ impl ReducedSystem {
                 }
             }
         }
+        let mut pair = 0;
         for (e, _, couplings) in elim.blocks() {
             let s = elim.eliminated[e].dim;
             for (x, ca) in couplings.iter().enumerate() {
                 let (ya, da) = elim.y(ca, s);
                 for cb in &couplings[..=x] {
                     let (yb, db) = elim.y(cb, s);
+                    let mut start = self.pair_start[pair];
+                    pair += 1;
                     for c in 0..db {
-                        let start = self.column_start(elim, ca.kept, cb.kept, c);
+                        // Column c of Y_a Y_bᵀ is Σ_t Y_a[:, t] Y_b[c, t]: contiguous columns
+                        // of Y_a, only the lower triangle of a diagonal block.
                         let first = if ca.kept == cb.kept { c } else { 0 };
-                        for r in first..da {
-                            let v: f64 = (0..s).map(|t| ya[t * da + r] * yb[t * db + c]).sum();
-                            self.s.values[start + r] -= v;
+                        let dst = &mut self.s.values[start + first..start + da];
+                        for t in 0..s {
+                            let w = yb[t * db + c];
+                            let col = &ya[t * da + first..(t + 1) * da];
+                            for (d, y) in dst.iter_mut().zip(col) {
+                                *d -= y * w;
+                            }
+                        }
+                        if c + 1 < db {
+                            start = self.next_column(elim, cb.kept, c, start);
                         }
                     }
                 }

@@ -94,6 +94,7 @@
 //! trip is exact); and 3D TORO converts quaternions to Euler angles and back, which is exact
 //! only to about 1e-15.
 
+pub mod bal;
 mod error;
 pub mod librsf;
 mod read;
