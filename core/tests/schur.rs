@@ -62,8 +62,8 @@ fn bundle(cameras: usize, points: usize, interleave: bool, seed: u64) -> Bundle 
         // One residual row at a time: J row with random entries on the given blocks.
         let mut row = vec![0.0; n];
         for &(b, _) in cols {
-            for c in offsets[b]..offsets[b + 1] {
-                row[c] = rng.uniform();
+            for v in &mut row[offsets[b]..offsets[b + 1]] {
+                *v = rng.uniform();
             }
         }
         for i in 0..n {
