@@ -146,6 +146,11 @@ impl BaLoss {
     }
 }
 
+/// Levenberg-Marquardt's λ₀ for bundle adjustment: Ceres' initial trust region radius of 1e4
+/// as a damping 1/radius. The optimiser's general default (1e-6) tuned for pose graphs spent
+/// four rejected steps early on problem-49-7776.
+const LM_INITIAL_LAMBDA: f64 = 1e-4;
+
 /// How to solve a bundle adjustment problem.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BaOptions {
@@ -276,9 +281,11 @@ pub fn solve_bal(
     let solver = linear_solver.build();
     let start = Instant::now();
     let summary = match options.optimizer {
-        BaOptimizer::Lm => LevenbergMarquardt::new(opts)
-            .with_linear_solver(solver)
-            .optimize(&mut problem)?,
+        BaOptimizer::Lm => {
+            let mut lm = LevenbergMarquardt::new(opts).with_linear_solver(solver);
+            lm.initial_lambda = LM_INITIAL_LAMBDA;
+            lm.optimize(&mut problem)?
+        }
         BaOptimizer::Gn => GaussNewton::new(opts)
             .with_linear_solver(solver)
             .optimize(&mut problem)?,
