@@ -231,6 +231,9 @@ fn ba_command_on_the_dubrovnik_fixture() {
             input.to_str().unwrap(),
             "--linear-solver",
             solver.name(),
+            // The fit is exact but the system rank-deficient: LM takes ~75 iterations.
+            "--max-iterations",
+            "200",
             "-o",
             out.to_str().unwrap(),
             "--json",
