@@ -777,8 +777,10 @@ explicit_schur_solver! {
 
 /// The default cap on conjugate-gradient iterations (Ceres' `max_linear_solver_iterations`).
 const DEFAULT_MAX_ITERATIONS: usize = 500;
-/// The default relative residual of the reduced system.
-const DEFAULT_TOLERANCE: f64 = 1e-6;
+/// The default relative residual of the reduced system: Ceres' forcing parameter `eta`
+/// (0.1) for its truncated-Newton solves. On problem-49-7776 a tolerance of 1e-6 reached
+/// a final cost 1e-7 lower in the same 32 LM iterations but took 3–5× the time.
+const DEFAULT_TOLERANCE: f64 = 1e-1;
 
 /// Conjugate gradients on the reduced system S x_y = b_y − W C⁻¹ b_z without forming S:
 /// each product is S v = (A + D_y) v − Σ_e Y_e (Y_eᵀ v), linear in the observations
@@ -789,7 +791,7 @@ const DEFAULT_TOLERANCE: f64 = 1e-6;
 /// A_kk + D_k − Σ_e Y_ek Y_ekᵀ for each kept block k, factorised by Cholesky (a block whose
 /// factorisation fails falls back to its scalar diagonal).
 ///
-/// It stops at ‖b − S x‖ ≤ `tolerance` · ‖b‖ (default 1e-6) or after `max_iterations`
+/// It stops at ‖b − S x‖ ≤ `tolerance` · ‖b‖ (default 0.1, Ceres' `eta`) or after `max_iterations`
 /// (default 500). As in Ceres, an iterate that has not reached the tolerance is still
 /// returned as the step (an inexact Newton step: every conjugate-gradient iterate lowers the
 /// quadratic model), so the optimiser's own acceptance test decides; only a breakdown in the
@@ -857,7 +859,7 @@ impl IterativeSchur {
         self
     }
 
-    /// Sets the relative residual of the reduced system at which to stop (default 1e-6).
+    /// Sets the relative residual of the reduced system at which to stop (default 0.1).
     #[must_use]
     pub fn with_tolerance(mut self, tolerance: f64) -> Self {
         self.tolerance = tolerance;
