@@ -16,6 +16,8 @@ if(PEERS_CERES)
   find_package(Ceres 2.1 REQUIRED)
   add_executable(ceres_runner ceres_runner.cc)
   target_link_libraries(ceres_runner PRIVATE Ceres::ceres)
+  add_executable(ceres_ba_runner ceres_ba_runner.cc)
+  target_link_libraries(ceres_ba_runner PRIVATE Ceres::ceres)
 endif()
 
 if(G2O_SOURCE_DIR)
