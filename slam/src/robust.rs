@@ -572,10 +572,10 @@ pub struct Solved {
 /// χ² at the solution is at most χ²₀.₉₉ of their dimension (4 times that in the first
 /// round) are solved by least squares with the others left out, and the split is made
 /// again at that solution, until it stops changing (at most [`REFIT_ROUNDS`] times); the
-/// refit is kept when its truncated least-squares cost is not above the DCS solution's. DCS finds the inliers; the refit removes the
-/// bias DCS leaves on inliers whose χ² exceeds Φ (33 of 112 true loop closures of the car
-/// route above, 4.6 cm ATE off the least-squares optimum), so a clean graph ends at its
-/// least-squares optimum.
+/// refit is kept when its truncated least-squares cost is not above the DCS solution's. DCS
+/// finds the inliers; the refit removes the bias DCS leaves on inliers whose χ² exceeds Φ
+/// (33 of 112 true loop closures of the car route above, 4.6 cm ATE off the least-squares
+/// optimum), so a clean graph ends at its least-squares optimum.
 pub fn solve(
     graph: &PoseGraph,
     initial: &BTreeMap<u64, Vertex>,
@@ -661,11 +661,11 @@ fn refit(
     }
     // The refit must not lose consensus: it is kept when its truncated least-squares cost is
     // at most that of the DCS solution it started from.
-    if let Some((problem, last)) = current {
-        if consensus(graph, &problem, initial)? <= before {
-            solved.problem = problem;
-            solved.winner = last;
-        }
+    if let Some((problem, last)) = current
+        && consensus(graph, &problem, initial)? <= before
+    {
+        solved.problem = problem;
+        solved.winner = last;
     }
     Ok(())
 }
