@@ -147,8 +147,10 @@ impl BaLoss {
 }
 
 /// Levenberg-Marquardt's λ₀ for bundle adjustment: Ceres' initial trust region radius of 1e4
-/// as a damping 1/radius. The optimiser's general default (1e-6) tuned for pose graphs spent
-/// four rejected steps early on problem-49-7776.
+/// as a damping 1/radius. A damping of 1e-6, tuned for pose graphs, spent four rejected steps
+/// early on problem-49-7776. The damping never collapses to Gauss-Newton's λ = 0 here
+/// (`collapse_lambda = 0`), as in Ceres: a bundle adjustment problem has the gauge freedom of
+/// a similarity, so its undamped system is singular.
 const LM_INITIAL_LAMBDA: f64 = 1e-4;
 
 /// How to solve a bundle adjustment problem.
@@ -284,6 +286,7 @@ pub fn solve_bal(
         BaOptimizer::Lm => {
             let mut lm = LevenbergMarquardt::new(opts).with_linear_solver(solver);
             lm.initial_lambda = LM_INITIAL_LAMBDA;
+            lm.collapse_lambda = 0.0;
             lm.optimize(&mut problem)?
         }
         BaOptimizer::Gn => GaussNewton::new(opts)
