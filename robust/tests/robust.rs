@@ -379,9 +379,15 @@ fn solve(b: &mut Built, method: Method) {
             assert!(s.converged, "{method:?} did not converge");
         }
         _ => {
-            let s = LevenbergMarquardt::default()
-                .optimize(&mut b.problem)
-                .unwrap();
+            let mut lm = LevenbergMarquardt::default();
+            if method == Method::Dce {
+                // The covariance variables enter through exp(v²), flat at their start: the
+                // undamped first steps of the default overshoot there (1.34 m off), so DCE
+                // is solved with the damping on from the start.
+                lm.initial_lambda = 1e-6;
+                lm.collapse_lambda = 0.0;
+            }
+            let s = lm.optimize(&mut b.problem).unwrap();
             assert!(s.termination.converged(), "{method:?}: {s}");
         }
     }

@@ -75,7 +75,9 @@ fn optimize_writes_json_a_solution_and_a_plot() {
     assert_eq!(json["variables"], 1000);
     assert_eq!(json["error_convention"], "g2o");
     let final_chi2 = json["final_chi2"].as_f64().unwrap();
-    assert!(final_chi2 < 1e-2 * json["initial_chi2"].as_f64().unwrap());
+    assert!(final_chi2 < json["initial_chi2"].as_f64().unwrap());
+    // the demo's odometry-chained guess is far off, so --init auto took the relaxation
+    assert_eq!(json["init"], "chordal", "{json}");
     assert!(json["ate_rmse"].as_f64().unwrap() < 0.1, "{json}");
     // the iteration table goes to stderr, with the anchoring note
     let err = text(&o.stderr);

@@ -690,6 +690,12 @@ pub fn calibrate(data: &Dataset, opts: &CalibrateOptions) -> Result<Calibrated, 
         max_iterations: opts.max_iterations,
         ..Default::default()
     });
+    // Damped from the start and for good, unlike the pose-graph default: calibration and
+    // covariance variables are weakly observed at first (covariances enter through exp(v²),
+    // flat at their start), and undamped steps there left the wheel radius 2.4 % off on the
+    // simulated diff-drive robot.
+    lm.initial_lambda = 1e-6;
+    lm.collapse_lambda = 0.0;
     let has_loops = data
         .header
         .sensors
