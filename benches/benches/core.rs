@@ -7,6 +7,7 @@
 //!   from `$SEXTANT_DATASETS` or `<workspace>/../shared/datasets`; the bench is skipped when it
 //!   is absent.
 
+use sextant_core::Optimizer as _;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 

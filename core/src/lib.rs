@@ -40,14 +40,14 @@ mod values;
 pub use autodiff::{AutoDiff, Dual, Residual, VarTuple};
 pub use error::Error;
 pub use factor::Factor;
-pub use key::{Key, symbols};
+pub use key::{Key, KeyAllocator, KeyRange, symbols};
 pub use linearize::Evaluation;
 pub use marginals::Marginals;
 pub use noise::{NoiseError, NoiseModel};
 pub use numeric::{JacobianCheck, NumericDiff, check_jacobians, numeric_jacobian};
 pub use optimizer::{
-    Dogleg, GaussNewton, IterationRecord, LevenbergMarquardt, Observer, Options, Summary,
-    Termination,
+    Dogleg, GaussNewton, IterationRecord, LevenbergMarquardt, Observer, Optimizer, OptimizerKind,
+    OptimizerSpec, Options, Summary, Termination,
 };
 pub use problem::{FactorId, GaugeWarning, Problem};
 pub use robust::{RobustKernel, RobustMode};

@@ -5,7 +5,7 @@ use core::fmt;
 use std::time::Instant;
 
 use crate::error::Error;
-use crate::linear::{LinearSolver, LinearSolverError, SparseCholesky};
+use crate::linear::{LinearSolver, LinearSolverError, LinearSolverKind, SparseCholesky};
 use crate::linearize::{Evaluation, Structure};
 use crate::problem::Problem;
 use crate::robust::RobustMode;
@@ -467,6 +467,27 @@ impl<'a> Run<'a> {
     }
 }
 
+/// An optimiser: anything that minimises a [`Problem`] in place and reports how it went.
+///
+/// [`GaussNewton`], [`LevenbergMarquardt`] and [`Dogleg`] implement it, and so does
+/// graduated non-convexity in `sextant-robust`, around any of them; [`OptimizerSpec`] builds
+/// the one a user chose by name.
+pub trait Optimizer: Send {
+    /// Optimises `problem` in place and reports how it went.
+    fn optimize(&mut self, problem: &mut Problem) -> Result<Summary, Error>;
+    /// The optimiser's name, as [`Summary::optimizer`] reports it.
+    fn name(&self) -> &'static str;
+}
+
+impl<O: Optimizer + ?Sized> Optimizer for Box<O> {
+    fn optimize(&mut self, problem: &mut Problem) -> Result<Summary, Error> {
+        (**self).optimize(problem)
+    }
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+}
+
 /// Shared plumbing of the three optimiser types.
 macro_rules! optimizer_common {
     ($t:ident) => {
@@ -493,8 +514,10 @@ macro_rules! optimizer_common {
             pub fn options_mut(&mut self) -> &mut Options {
                 &mut self.core.options
             }
-            /// Optimises `problem` in place and reports how it went.
-            pub fn optimize(&mut self, problem: &mut Problem) -> Result<Summary, Error> {
+        }
+
+        impl Optimizer for $t {
+            fn optimize(&mut self, problem: &mut Problem) -> Result<Summary, Error> {
                 let name = self.core.solver.name();
                 let settings = self.settings();
                 let mut run = Run::start(&mut self.core, problem)?;
@@ -507,8 +530,90 @@ macro_rules! optimizer_common {
                 self.core.cache = Some(cache);
                 Ok(summary)
             }
+            fn name(&self) -> &'static str {
+                Self::NAME
+            }
         }
     };
+}
+
+/// The optimisers by name, for programs that let the user choose.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum OptimizerKind {
+    /// [`GaussNewton`].
+    GaussNewton,
+    /// [`LevenbergMarquardt`] (the default).
+    #[default]
+    LevenbergMarquardt,
+    /// [`Dogleg`].
+    Dogleg,
+}
+
+/// Which optimiser, with which linear solver and options: builds any of them.
+///
+/// ```
+/// use sextant_core::{Optimizer, OptimizerKind, OptimizerSpec, Options};
+/// use sextant_core::linear::LinearSolverKind;
+/// let spec = OptimizerSpec {
+///     kind: OptimizerKind::GaussNewton,
+///     linear_solver: LinearSolverKind::Ldlt,
+///     options: Options::default(),
+/// };
+/// let optimizer = spec.build(None);
+/// assert_eq!(optimizer.name(), "Gauss-Newton");
+/// ```
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct OptimizerSpec {
+    /// The optimiser.
+    pub kind: OptimizerKind,
+    /// The linear solver, built for `options.num_threads`.
+    pub linear_solver: LinearSolverKind,
+    /// The options.
+    pub options: Options,
+}
+
+impl OptimizerSpec {
+    /// The optimiser, calling `observer` (if any) after every iteration.
+    pub fn build(&self, observer: Option<Observer>) -> Box<dyn Optimizer> {
+        let solver = self.linear_solver.build(self.options.num_threads);
+        let options = self.options.clone();
+        macro_rules! make {
+            ($t:ident) => {{
+                let mut o = $t::new(options).with_linear_solver(solver);
+                o.core.observer = observer;
+                Box::new(o)
+            }};
+        }
+        match self.kind {
+            OptimizerKind::GaussNewton => make!(GaussNewton),
+            OptimizerKind::LevenbergMarquardt => make!(LevenbergMarquardt),
+            OptimizerKind::Dogleg => make!(Dogleg),
+        }
+    }
+}
+
+impl Summary {
+    /// One summary of several solves of the same problem in a row (the rounds of graduated
+    /// non-convexity, a staged solve): the first's start, `last`'s end, every iteration
+    /// (renumbered from 1) and the sums of the times. `None` for no summaries.
+    pub fn merge(summaries: &[Summary], last: usize) -> Option<Summary> {
+        let first = summaries.first()?;
+        let mut merged = summaries.get(last)?.clone();
+        merged.initial_cost = first.initial_cost;
+        merged.initial_chi2 = first.initial_chi2;
+        merged.iterations = summaries
+            .iter()
+            .flat_map(|s| s.iterations.iter().cloned())
+            .enumerate()
+            .map(|(i, mut r)| {
+                r.iteration = i + 1;
+                r
+            })
+            .collect();
+        merged.setup_seconds = summaries.iter().map(|s| s.setup_seconds).sum();
+        merged.total_seconds = summaries.iter().map(|s| s.total_seconds).sum();
+        Some(merged)
+    }
 }
 
 /// Gauss-Newton: δ = −H⁻¹g, every step accepted. Fast near a good solution; fails on an

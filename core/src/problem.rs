@@ -8,7 +8,7 @@ use sextant_manifolds::Manifold;
 
 use crate::error::Error;
 use crate::factor::Factor;
-use crate::key::Key;
+use crate::key::{Key, KeyAllocator, KeyRange};
 use crate::linearize::{Evaluation, Structure};
 use crate::noise::NoiseModel;
 use crate::robust::{RobustKernel, RobustMode};
@@ -29,7 +29,7 @@ pub(crate) struct Entry {
 /// are not held constant.
 ///
 /// ```
-/// use sextant_core::{Problem, NoiseModel, AutoDiff, Residual, LevenbergMarquardt, symbols::X};
+/// use sextant_core::{Problem, NoiseModel, AutoDiff, Residual, LevenbergMarquardt, Optimizer, symbols::X};
 /// use sextant_manifolds::Real;
 /// use nalgebra::{SVector, Vector1};
 ///
@@ -56,6 +56,8 @@ pub struct Problem {
     pub(crate) factors: Vec<Option<Entry>>,
     /// Bumped whenever the sparsity structure may have changed.
     pub(crate) revision: u64,
+    /// Hands out the keys of auxiliary variables ([`Problem::allocate_keys`]).
+    keys: KeyAllocator,
 }
 
 /// A connected component of the factor graph without a unary factor or a constant variable:
@@ -95,7 +97,15 @@ impl Problem {
             constant: HashSet::new(),
             factors: Vec::new(),
             revision: 0,
+            keys: KeyAllocator::default(),
         }
+    }
+
+    /// `len` fresh keys for auxiliary variables (switches, covariances, calibration
+    /// parameters): they never equal a key made by [`Key::new`] nor one of another range of
+    /// this problem, so modules that add variables of their own cannot collide.
+    pub fn allocate_keys(&mut self, len: u64) -> KeyRange {
+        self.keys.range(len)
     }
 
     /// Adds the variable `key` with initial value `value`, or replaces its value.

@@ -5,6 +5,7 @@
 
 mod common;
 
+use sextant_core::Optimizer as _;
 use std::sync::Arc;
 
 use common::*;

@@ -2,6 +2,7 @@
 //! their residuals against the projection written out by hand.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
+use sextant_core::Optimizer as _;
 use std::sync::Arc;
 
 use nalgebra::{SVector, Vector2, Vector3, Vector6};

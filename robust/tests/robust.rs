@@ -2,6 +2,7 @@
 //! Every wrapper's Jacobian against central differences, and every method on a small SE(2)
 //! graph with false loop closures, against the outlier-free optimum.
 
+use sextant_core::Optimizer as _;
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};

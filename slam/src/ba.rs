@@ -13,6 +13,7 @@
 //! # Ok::<(), sextant_slam::SlamError>(())
 //! ```
 
+use sextant_core::Optimizer as _;
 use std::sync::Arc;
 use std::time::Instant;
 

@@ -1,6 +1,7 @@
 //! Initial guesses: from the file, by composing measurements along a spanning tree, or by the
 //! chordal relaxation of the rotations followed by linear least squares for the translations.
 
+use sextant_core::Optimizer as _;
 use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
 
 use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2, Vector3};

@@ -3,6 +3,7 @@
 mod ba_command;
 mod calibrate_command;
 
+use sextant_core::Optimizer as _;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

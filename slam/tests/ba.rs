@@ -6,6 +6,7 @@ mod common;
 #[allow(dead_code)] // `data` serves the tests of the shipped demo graph
 mod program;
 
+use sextant_core::Optimizer as _;
 use sextant_core::linear::{DenseSchur, IterativeSchur, LinearSolver, SchurOrdering, SparseSchur};
 use sextant_core::{Dogleg, GaussNewton, LevenbergMarquardt, Options};
 use sextant_slam::ba::{

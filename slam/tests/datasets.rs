@@ -9,6 +9,7 @@
 mod common;
 
 use common::datasets;
+use sextant_core::Optimizer as _;
 use std::path::Path;
 
 use sextant_core::LevenbergMarquardt;

@@ -8,6 +8,7 @@ use nalgebra::{SVector, Vector1, Vector2, Vector3, Vector6};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal};
+use sextant_core::Optimizer as _;
 use sextant_core::{
     AutoDiff, Error, Factor, LevenbergMarquardt, NoiseModel, Options, Problem, Residual, Values,
     check_jacobians,

@@ -2,6 +2,7 @@
 //! methods, and a Manhattan world whose odometry-chained guess traps a local method.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
+use sextant_core::Optimizer as _;
 use std::collections::BTreeMap;
 
 use nalgebra::DMatrix;

@@ -20,6 +20,41 @@ pub use pcg::ConjugateGradient;
 pub use qr::SparseQr;
 pub use schur::{DenseSchur, IterativeSchur, SchurOrdering, SparseSchur};
 
+/// The general-purpose solvers by name, for programs that let the user choose (the Schur
+/// solvers need the problem's elimination blocks and are built from them).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum LinearSolverKind {
+    /// [`SparseCholesky`] with AMD (the default).
+    #[default]
+    Cholesky,
+    /// [`SparseLdlt`].
+    Ldlt,
+    /// [`SparseQr`].
+    Qr,
+    /// [`DenseCholesky`].
+    Dense,
+    /// [`ConjugateGradient`].
+    Pcg,
+}
+
+impl LinearSolverKind {
+    /// The solver, its factorisation run on `threads` threads where it can (0: rayon's pool,
+    /// 1: sequential).
+    pub fn build(self, threads: usize) -> Box<dyn LinearSolver> {
+        let par = match threads {
+            1 => faer::Par::Seq,
+            n => faer::Par::rayon(n),
+        };
+        match self {
+            Self::Cholesky => Box::new(SparseCholesky::default().with_parallelism(par)),
+            Self::Ldlt => Box::new(SparseLdlt::default()),
+            Self::Qr => Box::new(SparseQr::default()),
+            Self::Dense => Box::new(DenseCholesky::default()),
+            Self::Pcg => Box::new(ConjugateGradient::default()),
+        }
+    }
+}
+
 /// The lower triangle (diagonal included) of a symmetric n × n matrix in compressed sparse
 /// column form, partitioned into variable blocks.
 ///

@@ -11,6 +11,7 @@
 //!
 //! `cargo run --release -p sextant-examples --bin curve_fitting`
 
+use sextant_core::Optimizer as _;
 use std::error::Error;
 use std::sync::Arc;
 

@@ -80,6 +80,7 @@
 
 #![allow(clippy::print_stdout)]
 
+use sextant_core::Optimizer as _;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

@@ -13,6 +13,7 @@
 
 #![allow(clippy::print_stdout)]
 
+use sextant_core::Optimizer as _;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::Write;

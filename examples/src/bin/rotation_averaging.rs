@@ -14,6 +14,7 @@
 //!
 //! `cargo run --release -p sextant-examples --bin rotation_averaging`
 
+use sextant_core::Optimizer as _;
 use std::collections::HashSet;
 use std::error::Error;
 

@@ -15,6 +15,7 @@
 //! Covariances are estimated with `sextant-robust`'s [`Dce`], a diagonal covariance in
 //! whitened coordinates shared by all the rows of a sensor.
 
+use sextant_core::Optimizer as _;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
