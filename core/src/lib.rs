@@ -52,9 +52,3 @@ pub use optimizer::{
 pub use problem::{FactorId, GaugeWarning, Problem};
 pub use robust::{RobustKernel, RobustMode};
 pub use values::{Values, Variable, downcast};
-
-/// The README's example (a problem in twelve lines), compiled and run as a doc test so that it
-/// keeps compiling.
-#[cfg(doctest)]
-#[doc = include_str!("../../README.md")]
-pub struct ReadmeDoctests;

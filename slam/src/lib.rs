@@ -12,13 +12,15 @@
 //! | [`posegraph`] | graph → problem (error conventions, anchoring) and back |
 //! | [`robust`] | robust methods on chosen edges, outlier verdicts, precision and recall |
 //! | [`init`] | initial guesses: file, spanning tree, chordal relaxation |
+//! | [`pipeline`] | one call from a loaded graph and a job to the solved graph and its report |
 //! | [`metrics`] | ATE and RPE with Umeyama alignment |
 //! | [`plot`] | trajectory pictures |
 //! | [`synthetic`] | simulated pose graphs with ground truth |
 //! | [`calib`] | sensor models with calibration variables, covariance variables, the four formulations |
 //! | [`corrupt`] | outlier loop closures as Vertigo's `generateDataset.py` draws them |
 //!
-//! The `sextant` program (`src/main.rs`) puts them together.
+//! The `sextant` program (`src/cli/`, built with the default `cli` feature) is a thin shell
+//! over them.
 
 pub mod ba;
 pub mod calib;
@@ -27,10 +29,17 @@ pub mod graph;
 pub mod init;
 pub mod io;
 pub mod metrics;
+pub mod pipeline;
 pub mod plot;
 pub mod posegraph;
 pub mod robust;
 pub mod synthetic;
+
+/// The README's library examples, compiled and run as doc tests so that they keep compiling
+/// (here, in the crate that depends on every other one).
+#[cfg(doctest)]
+#[doc = include_str!("../../README.md")]
+pub struct ReadmeDoctests;
 
 /// Everything that can go wrong in this crate.
 #[derive(Debug, thiserror::Error)]
@@ -47,6 +56,12 @@ pub enum SlamError {
     /// Outliers could not be added ([`corrupt::corrupt`]).
     #[error(transparent)]
     Corrupt(#[from] corrupt::CorruptError),
+    /// A report could not be serialised.
+    #[error("cannot serialise the report: {0}")]
+    Json(#[from] serde_json::Error),
+    /// The optimiser never ran (nothing was solved).
+    #[error("the optimiser did not run")]
+    NotSolved,
     /// The graph is inconsistent.
     #[error("{message}")]
     Graph {

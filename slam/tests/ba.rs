@@ -3,7 +3,6 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
 mod common;
-#[allow(dead_code)] // `data` serves the tests of the shipped demo graph
 mod program;
 
 use sextant_core::Optimizer as _;

@@ -12,7 +12,7 @@ use sextant_slam::io::{ReadOptions, read_graph};
 use sextant_slam::posegraph::{ErrorConvention, chi2};
 use sextant_slam::synthetic::{ManhattanOptions, manhattan};
 
-use program::{data, sextant, text};
+use program::{data, same, sextant, text};
 
 #[test]
 fn the_demo_data_is_what_the_generator_makes() {
@@ -176,123 +176,77 @@ fn bad_input_is_a_clear_error_and_leaves_the_old_output() {
 }
 
 #[test]
-fn every_optimizer_and_solver_reaches_the_optimum() {
+fn a_robust_method_without_its_parameter_is_a_clear_error() {
     let input = data("manhattan1000.g2o");
-    let mut best = f64::INFINITY;
-    let mut results = Vec::new();
-    for args in [
-        ["--optimizer", "lm", "--linear-solver", "cholesky"],
-        ["--optimizer", "gn", "--linear-solver", "ldlt"],
-        ["--optimizer", "dogleg", "--linear-solver", "qr"],
-        ["--optimizer", "lm", "--linear-solver", "pcg"],
-        ["--optimizer", "lm", "--init", "chordal"],
-    ] {
-        let mut all = vec!["optimize", input.to_str().unwrap(), "--json"];
-        all.extend(args);
-        let o = sextant(&all);
-        assert!(o.status.success(), "{args:?}: {}", text(&o.stderr));
-        let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-        let c = json["final_chi2"].as_f64().unwrap();
-        best = best.min(c);
-        results.push((args, c));
-    }
-    for (args, c) in results {
-        assert!(c <= best * 1.001, "{args:?}: χ² {c} vs {best}");
-    }
-}
-
-fn json_of(out: &Output) -> serde_json::Value {
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    serde_json::from_slice(&out.stdout).unwrap()
-}
-
-/// The demo graph with 50 random false loop closures: least squares is bent by metres,
-/// GNC-TLS and DCS are not, GNC rejects exactly the outliers, and a switchable file written by
-/// `corrupt --switchable` solves with its own switches and no `--robust`.
-#[test]
-fn robust_methods_survive_a_corrupted_graph() {
-    let dir = tempfile::tempdir().unwrap();
-    let corrupted = dir.path().join("corrupted.g2o");
-    let gt = data("manhattan1000_groundtruth.g2o");
-    let out = sextant(&[
-        "corrupt",
-        data("manhattan1000.g2o").to_str().unwrap(),
-        "--outliers",
-        "50",
-        "--mode",
-        "random",
-        "--seed",
-        "1",
-        "-o",
-        corrupted.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let outliers: Vec<u64> = std::fs::read_to_string(dir.path().join("corrupted.g2o.outliers"))
-        .unwrap()
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(|l| l.trim().parse().unwrap())
-        .collect();
-    assert_eq!(outliers.len(), 50);
-    let run = |robust: &str, file: &Path| {
-        json_of(&sextant(&[
-            "optimize",
-            file.to_str().unwrap(),
-            "--robust",
-            robust,
-            "--ground-truth",
-            gt.to_str().unwrap(),
-            "--json",
-        ]))
-    };
-    let l2 = run("none", &corrupted);
-    let l2_ate = l2["ate_rmse"].as_f64().unwrap();
-    assert!(l2_ate > 2.0, "L2 ATE {l2_ate}");
-    assert_eq!(l2["rejected"].as_array().unwrap().len(), 0);
-
-    let gnc = run("gnc-tls", &corrupted);
-    assert!(gnc["ate_rmse"].as_f64().unwrap() < 0.15, "{gnc}");
-    let rejected: Vec<u64> = gnc["rejected"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_u64().unwrap())
-        .collect();
-    let hits = rejected.iter().filter(|r| outliers.contains(r)).count();
-    assert_eq!(hits, 50, "recall: {rejected:?}");
-    assert!(
-        rejected.len() <= 55,
-        "precision: {} rejected",
-        rejected.len()
-    );
-
-    let dcs = run("dcs:1", &corrupted);
-    assert!(dcs["ate_rmse"].as_f64().unwrap() < 0.3, "{dcs}");
-
-    let switchable = dir.path().join("switchable.g2o");
-    let out = sextant(&[
-        "corrupt",
-        data("manhattan1000.g2o").to_str().unwrap(),
-        "--outliers",
-        "50",
-        "--mode",
-        "group",
-        "--seed",
-        "2",
-        "--switchable",
-        "-o",
-        switchable.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let sc = run("none", &switchable);
-    assert!(sc["robust_edges"].as_u64().unwrap() > 50, "{sc}");
-    assert!(sc["ate_rmse"].as_f64().unwrap() < 1.0, "{sc}");
-
-    let bad = sextant(&["optimize", corrupted.to_str().unwrap(), "--robust", "huber"]);
+    let bad = sextant(&["optimize", input.to_str().unwrap(), "--robust", "huber"]);
     assert!(!bad.status.success());
     assert!(
         text(&bad.stderr).contains("needs a parameter"),
         "{}",
         text(&bad.stderr)
     );
+}
+
+/// Runs `sextant` with `args`, in `dir`, and parses its JSON.
+fn json_in(dir: &Path, args: &[&str]) -> serde_json::Value {
+    let o: Output = std::process::Command::new(env!("CARGO_BIN_EXE_sextant"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{args:?}: {}", text(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+/// The program's JSON on the demo graph, a robust run and a calibration run is what it was
+/// before the library-first refactor (issue 10): `tests/golden/*.json` were printed by the
+/// program at commit 9ec3dad with the same arguments.
+#[test]
+fn output_is_what_it_was_before_the_refactor() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let demo = data("manhattan1000.g2o");
+    let demo = demo.to_str().unwrap();
+    std::fs::copy(demo, d.join("demo.g2o")).unwrap();
+    let ok = |o: Output| assert!(o.status.success(), "{}", text(&o.stderr));
+    let runs: [(&str, Vec<&str>); 3] = [
+        ("optimize", vec!["optimize", "demo.g2o", "--json"]),
+        (
+            "robust",
+            vec!["optimize", "corrupted.g2o", "--robust", "auto", "--json"],
+        ),
+        ("calibrate", vec!["calibrate", "run", "--json"]),
+    ];
+    ok(std::process::Command::new(env!("CARGO_BIN_EXE_sextant"))
+        .current_dir(d)
+        .args([
+            "corrupt",
+            "demo.g2o",
+            "--outliers",
+            "50",
+            "--mode",
+            "random",
+            "--seed",
+            "1",
+            "-o",
+            "corrupted.g2o",
+        ])
+        .output()
+        .unwrap());
+    ok(std::process::Command::new(env!("CARGO_BIN_EXE_sextant"))
+        .current_dir(d)
+        .args(["simulate", "--seed", "3", "-o", "run"])
+        .output()
+        .unwrap());
+    for (name, args) in runs {
+        let now = json_in(d, &args);
+        let golden = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/golden")
+            .join(format!("{name}.json"));
+        let before: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&golden).unwrap()).unwrap();
+        if let Err(e) = same(&now, &before, name) {
+            panic!("{e}\nnow: {now}");
+        }
+    }
 }

@@ -13,26 +13,25 @@
 
 #![allow(clippy::print_stdout)]
 
-use sextant_core::Optimizer as _;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
-use std::time::Instant;
 
 use clap::Parser;
 use rayon::prelude::*;
-use sextant_core::{Dogleg, GaussNewton, LevenbergMarquardt, Options, Problem, Summary};
+use sextant_core::{OptimizerKind, OptimizerSpec, Options};
 use sextant_manifolds::Se3;
+use sextant_slam::SlamError;
 use sextant_slam::corrupt::{CorruptOptions, OutlierInformation, OutlierMode, corrupt};
 use sextant_slam::graph::PoseGraph;
-use sextant_slam::io::{self, ReadOptions};
+use sextant_slam::init::Initialization;
+use sextant_slam::io::{self, Loaded, ReadOptions};
 use sextant_slam::metrics::{self, Alignment};
+use sextant_slam::pipeline::{self, Job};
 use sextant_slam::plot::{LineChart, PlotData, Series, plot_lines, plot_trajectories};
-use sextant_slam::posegraph::{ErrorConvention, solution};
-use sextant_slam::robust::{self, RobustMethod, Selection};
-use sextant_slam::{SlamError, init};
+use sextant_slam::robust::{self, RobustMethod};
 
 #[derive(Parser, Debug)]
 struct Args {
@@ -124,33 +123,32 @@ fn method(name: &str) -> Result<RobustMethod, SlamError> {
     name.parse().map_err(|message| SlamError::Graph { message })
 }
 
-type Solve = Box<dyn FnMut(&mut Problem) -> Result<Summary, sextant_core::Error>>;
-
-/// A single-threaded optimiser by name (each run is one job of a parallel sweep).
-fn optimizer(name: &str) -> Result<Solve, SlamError> {
-    let o = Options {
-        num_threads: 1,
-        max_iterations: 300,
-        ..Default::default()
-    };
-    Ok(match name {
-        "dogleg" => {
-            let mut d = Dogleg::new(o);
-            Box::new(move |p| d.optimize(p))
-        }
-        "lm" => {
-            let mut l = LevenbergMarquardt::new(o);
-            Box::new(move |p| l.optimize(p))
-        }
-        "gn" => {
-            let mut g = GaussNewton::new(o);
-            Box::new(move |p| g.optimize(p))
-        }
+/// The pipeline's job for `m` with the optimiser `name`: from the file's guess, and
+/// single-threaded (each run is one job of a parallel sweep).
+fn job(m: RobustMethod, name: &str) -> Result<Job, SlamError> {
+    let kind = match name {
+        "dogleg" => OptimizerKind::Dogleg,
+        "lm" => OptimizerKind::LevenbergMarquardt,
+        "gn" => OptimizerKind::GaussNewton,
         other => {
             return Err(SlamError::Graph {
                 message: format!("unknown optimiser `{other}` (dogleg, lm, gn)"),
             });
         }
+    };
+    Ok(Job {
+        init: Initialization::File,
+        robust: m,
+        optimizer: OptimizerSpec {
+            kind,
+            options: Options {
+                num_threads: 1,
+                max_iterations: 300,
+                ..Default::default()
+            },
+            ..Default::default()
+        },
+        ..Default::default()
     })
 }
 
@@ -161,26 +159,19 @@ struct Outcome {
     rejected: Vec<usize>,
 }
 
+/// `graph` solved by `sextant optimize --init file --robust m` with the optimiser `opt`.
 fn solve(graph: &PoseGraph, path: &str, m: RobustMethod, opt: &str) -> Result<Outcome, SlamError> {
-    let initial = init::from_file(graph)?;
-    let start = Instant::now();
-    let mut rp = robust::build(
-        graph,
-        &initial,
-        ErrorConvention::G2o,
-        path,
-        m,
-        Selection::LoopClosures,
-    )?;
-    let mut run = optimizer(opt)?;
-    let summaries = rp.optimize(&mut run)?;
-    let seconds = start.elapsed().as_secs_f64();
-    let vertices = solution(&rp.built.problem, &initial)?;
+    let loaded = Loaded {
+        graph: graph.clone(),
+        warnings: Vec::new(),
+        repaired_information: 0,
+    };
+    let out = pipeline::run(&loaded, path, &job(m, opt)?, None)?;
     Ok(Outcome {
-        poses: io::trajectory(&vertices),
-        iterations: summaries.iter().map(|s| s.iterations.len()).sum(),
-        seconds,
-        rejected: rp.rejected(graph)?,
+        poses: io::trajectory(&out.solution),
+        iterations: out.report.iterations,
+        seconds: out.report.solve_seconds,
+        rejected: out.report.rejected,
     })
 }
 

@@ -20,7 +20,7 @@ pub struct BaArgs {
     linear_solver: Option<BaSolverArg>,
     /// The optimiser.
     #[arg(long, value_enum, default_value = "lm")]
-    optimizer: super::OptimizerArg,
+    optimizer: crate::optimize::OptimizerArg,
     /// The loss on each observation: none, huber:K or cauchy:K (K in pixels).
     #[arg(long, default_value = "none", value_parser = BaLoss::parse)]
     robust: BaLoss,
@@ -52,9 +52,9 @@ pub fn ba_command(args: BaArgs) -> Result<(), SlamError> {
     let bal = read_bal(&args.input)?;
     let options = BaOptions {
         optimizer: match args.optimizer {
-            super::OptimizerArg::Lm => BaOptimizer::Lm,
-            super::OptimizerArg::Gn => BaOptimizer::Gn,
-            super::OptimizerArg::Dogleg => BaOptimizer::Dogleg,
+            crate::optimize::OptimizerArg::Lm => BaOptimizer::Lm,
+            crate::optimize::OptimizerArg::Gn => BaOptimizer::Gn,
+            crate::optimize::OptimizerArg::Dogleg => BaOptimizer::Dogleg,
         },
         linear_solver: args.linear_solver.map(|s| match s {
             BaSolverArg::DenseSchur => BaLinearSolver::DenseSchur,

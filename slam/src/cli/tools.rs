@@ -1,0 +1,171 @@
+//! `sextant evaluate` and `sextant corrupt`.
+
+use std::path::PathBuf;
+
+use clap::ValueEnum;
+use sextant_slam::SlamError;
+use sextant_slam::corrupt::{
+    CorruptOptions, DEFAULT_GROUP_SIZE, OutlierInformation, OutlierMode, corrupt, outliers_path,
+    write_outliers,
+};
+use sextant_slam::io::{self, ReadOptions};
+use sextant_slam::metrics::{Alignment, TrajectoryErrors, evaluate, matched};
+use sextant_slam::pipeline::graph_format;
+
+use crate::{load, print_json, print_text};
+
+#[derive(Clone, Copy, ValueEnum)]
+enum AlignArg {
+    None,
+    Se2,
+    Se3,
+    Sim3,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ModeArg {
+    Random,
+    Local,
+    Group,
+    LocalGroup,
+}
+
+#[derive(clap::Args)]
+pub struct CorruptArgs {
+    /// The pose graph (.g2o or .graph; the content decides when the extension does not).
+    input: PathBuf,
+    /// How many outlier edges to add (a group of G counts G; the last group is cut to fit).
+    #[arg(long)]
+    outliers: usize,
+    /// Where they go: both ends uniform (random), at most 20 poses apart (local), or groups of
+    /// consecutive edges placed either way (group, local-group).
+    #[arg(long, value_enum)]
+    mode: ModeArg,
+    /// The number of edges in a group (group and local-group modes).
+    #[arg(long, default_value_t = DEFAULT_GROUP_SIZE)]
+    group_size: usize,
+    /// The outliers' information: `diag:V` for V·I, or `copy` for the first loop closure's.
+    #[arg(long, default_value = "copy")]
+    information: OutlierInformation,
+    /// The seed of the random numbers (the same seed gives the same file).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Make every loop closure switchable (Vertigo's VERTEX_SWITCH, EDGE_SWITCH_PRIOR and
+    /// EDGE_SE2_SWITCHABLE / EDGE_SE3_SWITCHABLE records).
+    #[arg(long)]
+    switchable: bool,
+    /// Where to write the graph with the outliers (g2o; TORO for .graph); the outliers' edge
+    /// indices go to OUTPUT.outliers.
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+#[derive(clap::Args)]
+pub struct EvaluateArgs {
+    /// The estimate (g2o, TORO, or "x y θ" lines).
+    estimate: PathBuf,
+    /// The ground truth, in the same forms.
+    #[arg(long)]
+    ground_truth: PathBuf,
+    /// How to align the estimate before the absolute error.
+    #[arg(long, value_enum, default_value = "se3")]
+    align: AlignArg,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `sextant evaluate`.
+pub fn evaluate_command(args: EvaluateArgs) -> Result<(), SlamError> {
+    let est = io::read_trajectory(&args.estimate)?;
+    let truth = io::read_trajectory(&args.ground_truth)?;
+    let (e, t) = matched(&est, &truth);
+    let align = match args.align {
+        AlignArg::None => Alignment::None,
+        AlignArg::Se2 => Alignment::Se2,
+        AlignArg::Se3 => Alignment::Se3,
+        AlignArg::Sim3 => Alignment::Sim3,
+    };
+    let errors: TrajectoryErrors = evaluate(&e, &t, align)?;
+    let row = |s: &sextant_slam::metrics::Stats| serde_json::json!({"rmse": s.rmse, "mean": s.mean, "median": s.median, "max": s.max});
+    if args.json {
+        print_json(&serde_json::json!({
+            "poses": errors.ate.count,
+            "ate": row(&errors.ate),
+            "rpe_translation": row(&errors.rpe_translation),
+            "rpe_rotation": row(&errors.rpe_rotation),
+            "alignment_scale": errors.alignment.scale,
+        }));
+    } else {
+        let table = format!(
+            "{} poses matched\n{:<22} {:>12} {:>12} {:>12} {:>12}\n{}\n{}\n{}",
+            errors.ate.count,
+            "",
+            "rmse",
+            "mean",
+            "median",
+            "max",
+            stats_line("ATE [m]", &errors.ate),
+            stats_line("RPE translation [m]", &errors.rpe_translation),
+            stats_line("RPE rotation [rad]", &errors.rpe_rotation)
+        );
+        print_text(&table);
+    }
+    Ok(())
+}
+
+/// Runs `sextant corrupt`.
+pub fn corrupt_command(args: CorruptArgs) -> Result<(), SlamError> {
+    let name = args.input.display().to_string();
+    let loaded = load(&args.input, &ReadOptions::default())?;
+    let mode = match args.mode {
+        ModeArg::Random => OutlierMode::Random,
+        ModeArg::Local => OutlierMode::Local,
+        ModeArg::Group => OutlierMode::Group,
+        ModeArg::LocalGroup => OutlierMode::LocalGroup,
+    };
+    let opts = CorruptOptions {
+        outliers: args.outliers,
+        mode,
+        group_size: args.group_size,
+        information: args.information,
+        seed: args.seed,
+        switchable: args.switchable,
+    };
+    let spoiled = corrupt(&loaded.graph, &opts)?;
+    io::write_graph(&spoiled.graph, &args.output, graph_format(&args.output))?;
+    let sidecar = outliers_path(&args.output);
+    write_outliers(&sidecar, &spoiled.outliers)?;
+    let groups = if mode.is_grouped() {
+        format!(", groups of {}", opts.group_size)
+    } else {
+        String::new()
+    };
+    eprintln!(
+        "{name}: added {} outlier edges ({mode}{groups}, information {}, seed {}) to its {} \
+         edges",
+        spoiled.outliers.len(),
+        opts.information,
+        opts.seed,
+        loaded.graph.edges.len(),
+    );
+    let switches = if opts.switchable {
+        format!(", {} switches", spoiled.graph.switches.len())
+    } else {
+        String::new()
+    };
+    eprintln!(
+        "wrote {} ({} edges{switches}); the outliers' edge indices are in {}",
+        args.output.display(),
+        spoiled.graph.edges.len(),
+        sidecar.display()
+    );
+    Ok(())
+}
+
+fn stats_line(name: &str, s: &sextant_slam::metrics::Stats) -> String {
+    format!(
+        "{name:<22} {:>12.6} {:>12.6} {:>12.6} {:>12.6}",
+        s.rmse, s.mean, s.median, s.max
+    )
+}

@@ -1,0 +1,172 @@
+//! The pose-graph pipeline in-process, on the demo graph shipped in `data/`: every optimiser
+//! and solver, the robust methods on a corrupted graph, and the program's JSON being the
+//! pipeline's report.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
+
+mod program;
+
+use sextant_core::linear::LinearSolverKind;
+use sextant_core::{OptimizerKind, OptimizerSpec};
+use sextant_slam::corrupt::{CorruptOptions, OutlierInformation, OutlierMode, corrupt};
+use sextant_slam::init::Initialization;
+use sextant_slam::io::{Loaded, ReadOptions, read_graph};
+use sextant_slam::pipeline::{Job, Report, run};
+use sextant_slam::robust::RobustMethod;
+
+use program::{data, same, sextant, text};
+
+fn demo() -> Loaded {
+    read_graph(&data("manhattan1000.g2o"), &ReadOptions::default()).unwrap()
+}
+
+fn with_truth(robust: RobustMethod) -> Job {
+    Job {
+        robust,
+        ground_truth: Some(data("manhattan1000_groundtruth.g2o")),
+        ..Job::default()
+    }
+}
+
+#[test]
+fn every_optimizer_and_solver_reaches_the_optimum() {
+    let loaded = demo();
+    let mut results = Vec::new();
+    for (kind, linear_solver, init) in [
+        (
+            OptimizerKind::LevenbergMarquardt,
+            LinearSolverKind::Cholesky,
+            Initialization::Auto,
+        ),
+        (
+            OptimizerKind::GaussNewton,
+            LinearSolverKind::Ldlt,
+            Initialization::Auto,
+        ),
+        (
+            OptimizerKind::Dogleg,
+            LinearSolverKind::Qr,
+            Initialization::Auto,
+        ),
+        (
+            OptimizerKind::LevenbergMarquardt,
+            LinearSolverKind::Pcg,
+            Initialization::Auto,
+        ),
+        (
+            OptimizerKind::LevenbergMarquardt,
+            LinearSolverKind::Cholesky,
+            Initialization::Chordal,
+        ),
+    ] {
+        let job = Job {
+            init,
+            optimizer: OptimizerSpec {
+                kind,
+                linear_solver,
+                ..OptimizerSpec::default()
+            },
+            ..Job::default()
+        };
+        let out = run(&loaded, "demo", &job, None).unwrap();
+        assert_eq!(out.solution.len(), 1000);
+        results.push(((kind, linear_solver, init), out.report.final_chi2));
+    }
+    let best = results.iter().map(|r| r.1).fold(f64::INFINITY, f64::min);
+    for (what, c) in results {
+        assert!(c <= best * 1.001, "{what:?}: χ² {c} vs {best}");
+    }
+}
+
+/// The demo graph with 50 random false loop closures: least squares is bent by metres,
+/// GNC-TLS and DCS are not, GNC rejects exactly the outliers, and a graph made switchable by
+/// `corrupt` solves with its own switches and no robust method.
+#[test]
+fn robust_methods_survive_a_corrupted_graph() {
+    let clean = demo().graph;
+    let spoil = |mode, seed, switchable| {
+        corrupt(
+            &clean,
+            &CorruptOptions {
+                outliers: 50,
+                mode,
+                group_size: 10,
+                information: OutlierInformation::Copy,
+                seed,
+                switchable,
+            },
+        )
+        .unwrap()
+    };
+    let corrupted = spoil(OutlierMode::Random, 1, false);
+    assert_eq!(corrupted.outliers.len(), 50);
+    let loaded = Loaded {
+        graph: corrupted.graph,
+        warnings: Vec::new(),
+        repaired_information: 0,
+    };
+    let report = |robust| {
+        run(&loaded, "corrupted", &with_truth(robust), None)
+            .unwrap()
+            .report
+    };
+
+    let l2 = report(RobustMethod::None);
+    assert!(l2.ate_rmse.unwrap() > 2.0, "L2 ATE {:?}", l2.ate_rmse);
+    assert!(l2.rejected.is_empty());
+
+    let gnc = report(RobustMethod::GncTls(None));
+    assert!(gnc.ate_rmse.unwrap() < 0.15, "{gnc:?}");
+    let hits = gnc
+        .rejected
+        .iter()
+        .filter(|r| corrupted.outliers.contains(r))
+        .count();
+    assert_eq!(hits, 50, "recall: {:?}", gnc.rejected);
+    assert!(gnc.rejected.len() <= 55, "precision: {:?}", gnc.rejected);
+
+    let dcs = report(RobustMethod::Dcs(1.0));
+    assert!(dcs.ate_rmse.unwrap() < 0.3, "{dcs:?}");
+
+    let switchable = Loaded {
+        graph: spoil(OutlierMode::Group, 2, true).graph,
+        warnings: Vec::new(),
+        repaired_information: 0,
+    };
+    let sc = run(
+        &switchable,
+        "switchable",
+        &with_truth(RobustMethod::None),
+        None,
+    )
+    .unwrap()
+    .report;
+    assert!(sc.robust_edges > 50, "{sc:?}");
+    assert!(sc.ate_rmse.unwrap() < 1.0, "{sc:?}");
+}
+
+/// `sextant optimize --json` prints the pipeline's report, field for field: the program is a
+/// shell over the library call.
+#[test]
+fn the_program_prints_the_pipelines_report() {
+    let input = data("manhattan1000.g2o");
+    let gt = data("manhattan1000_groundtruth.g2o");
+    for (flags, robust) in [
+        (vec![], RobustMethod::None),
+        (vec!["--robust", "cauchy:1"], RobustMethod::Cauchy(1.0)),
+    ] {
+        let name = input.to_str().unwrap();
+        let mut args = vec!["optimize", name, "--json", "--ground-truth"];
+        args.push(gt.to_str().unwrap());
+        args.extend(flags);
+        let o = sextant(&args);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let printed: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let report: Report = run(&demo(), name, &with_truth(robust), None)
+            .unwrap()
+            .report;
+        let ours = serde_json::to_value(&report).unwrap();
+        if let Err(e) = same(&printed, &ours, "report") {
+            panic!("{e}");
+        }
+    }
+}
