@@ -16,6 +16,7 @@
 //! | [`plot`] | trajectory pictures |
 //! | [`synthetic`] | simulated pose graphs with ground truth |
 //! | [`calib`] | sensor models with calibration variables, covariance variables, the four formulations |
+//! | [`datasets`] | converters from real robots' logs to calibration data sets |
 //! | [`corrupt`] | outlier loop closures as Vertigo's `generateDataset.py` draws them |
 //!
 //! The `sextant` program (`src/main.rs`) puts them together.
@@ -23,6 +24,7 @@
 pub mod ba;
 pub mod calib;
 pub mod corrupt;
+pub mod datasets;
 pub mod graph;
 pub mod init;
 pub mod io;
@@ -47,6 +49,9 @@ pub enum SlamError {
     /// Outliers could not be added ([`corrupt::corrupt`]).
     #[error(transparent)]
     Corrupt(#[from] corrupt::CorruptError),
+    /// A calibration data set or simulation is unusable.
+    #[error(transparent)]
+    Calibration(#[from] calib::CalibrationError),
     /// The graph is inconsistent.
     #[error("{message}")]
     Graph {

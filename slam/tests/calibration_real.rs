@@ -12,10 +12,10 @@ use std::path::Path;
 use sextant_slam::calib::dataset::{
     Dataset, FORMAT, Header, Row, SensorKind, SensorSpec, TruthRow, read_dataset, write_dataset,
 };
-use sextant_slam::calib::real::{
+use sextant_slam::calib::solve::{CalibrateOptions, Formulation, calibrate};
+use sextant_slam::datasets::real::{
     OPTIODOM_MIN_SIGMA, OPTIODOM_SIGMA, mrclam, optiodom, optiodom_metadata, with_truth_positions,
 };
-use sextant_slam::calib::solve::{CalibrateOptions, Formulation, calibrate};
 
 const METADATA: &str =
     "type,diff,\nngear,43.7,\nencRes,64,\nLi,0.2,\nDi,0.084,0.086\nN,1,\nL,1.7,\n";

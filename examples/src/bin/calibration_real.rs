@@ -14,7 +14,7 @@
 //!
 //! # What is solved
 //!
-//! The data sets are converted by `sextant_slam::calib::real` (see its docs for the formats,
+//! The data sets are converted by `sextant_slam::datasets::real` (see its docs for the formats,
 //! the tick conversion, the time association, the frames and the noise models).
 //!
 //! **OptiOdom** (`calibration/optiodom/diff_square_231220200045`, both runs), poses every
@@ -62,8 +62,8 @@ use std::time::Instant;
 use clap::Parser;
 use sextant_slam::SlamError;
 use sextant_slam::calib::dataset::Dataset;
-use sextant_slam::calib::real::{mrclam, optiodom, optiodom_metadata, with_truth_positions};
 use sextant_slam::calib::solve::{CalibrateOptions, Calibrated, Formulation, calibrate};
+use sextant_slam::datasets::real::{mrclam, optiodom, optiodom_metadata, with_truth_positions};
 use sextant_slam::io::write_atomically;
 
 /// Self-calibration on the OptiOdom and MRCLAM robots.

@@ -35,76 +35,109 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use super::model::SensorModel;
+use super::models;
 use crate::io::{FileError, FileErrorKind, write_atomically};
 
 /// The `format` value of a header.
 pub const FORMAT: &str = "sextant-calibration/1";
 
-/// What a sensor measures, which fixes its stream's columns and its calibration parameters.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum SensorKind {
+/// What a sensor measures, which fixes its stream's columns and its calibration parameters:
+/// a handle on its [`SensorModel`], written in a header by the model's name.
+#[derive(Clone, Copy)]
+pub struct SensorKind(&'static dyn SensorModel);
+
+// The built-in kinds by their former enum names, so that code naming them keeps compiling; a
+// new sensor needs none of these (`SensorKind::new(&MyModel)` is its kind).
+#[allow(non_upper_case_globals)]
+impl SensorKind {
     /// Differential-drive wheel encoders.
-    WheelEncoders,
+    pub const WheelEncoders: Self = Self(&models::WheelEncoderModel);
     /// Scan (LiDAR or visual) odometry of a sensor mounted off-centre.
-    ScanOdometry,
+    pub const ScanOdometry: Self = Self(&models::ScanOdometryModel);
     /// Absolute positions (GNSS-like) of an antenna at a lever arm.
-    AbsolutePosition,
+    pub const AbsolutePosition: Self = Self(&models::AbsolutePositionModel);
     /// A 3-axis gyroscope.
-    Gyroscope,
+    pub const Gyroscope: Self = Self(&models::GyroscopeModel);
     /// A 3-axis accelerometer.
-    Accelerometer,
+    pub const Accelerometer: Self = Self(&models::AccelerometerModel);
     /// A velocity odometer (commanded or measured v, ω) with a velocity scale and a turn-rate
     /// bias as calibration.
-    Odometer,
+    pub const Odometer: Self = Self(&models::OdometerModel);
     /// Range and bearing to landmarks whose positions are known; no calibration.
-    LandmarkRangeBearing,
+    pub const LandmarkRangeBearing: Self = Self(&models::LandmarkModel);
 }
 
 impl SensorKind {
+    /// The kind of `model`.
+    pub const fn new(model: &'static dyn SensorModel) -> Self {
+        Self(model)
+    }
+
+    /// Its model.
+    pub fn model(self) -> &'static dyn SensorModel {
+        self.0
+    }
+
+    /// Its name in a header (`wheel-encoders`, …).
+    pub fn name(self) -> &'static str {
+        self.0.name()
+    }
+
     /// The calibration parameters' names, in the order of the calibration variable.
     pub fn parameters(self, three_d: bool) -> &'static [&'static str] {
-        match (self, three_d) {
-            (Self::WheelEncoders, _) => &["r_left", "r_right", "baseline"],
-            (Self::ScanOdometry, _) => &["extrinsic_x", "extrinsic_y", "extrinsic_theta"],
-            (Self::AbsolutePosition, false) => &["lever_x", "lever_y"],
-            (Self::AbsolutePosition, true) => &["lever_x", "lever_y", "lever_z"],
-            (Self::Gyroscope, _) => &["gyro_bias_x", "gyro_bias_y", "gyro_bias_z", "gyro_scale"],
-            (Self::Accelerometer, _) => &["accel_bias_x", "accel_bias_y", "accel_bias_z"],
-            (Self::Odometer, _) => &["velocity_scale", "yaw_rate_bias"],
-            (Self::LandmarkRangeBearing, _) => &[],
-        }
+        self.0.parameters(three_d)
     }
 
     /// The stream's columns.
     pub fn columns(self, three_d: bool) -> &'static [&'static str] {
-        match (self, three_d) {
-            (Self::WheelEncoders, _) => &["step", "dphi_left", "dphi_right"],
-            (Self::ScanOdometry, _) => &["from", "to", "dx", "dy", "dtheta"],
-            (Self::AbsolutePosition, false) => &["pose", "x", "y"],
-            (Self::AbsolutePosition, true) => &["pose", "x", "y", "z"],
-            (Self::Gyroscope, _) => &["step", "wx", "wy", "wz"],
-            (Self::Accelerometer, _) => &["pose", "fx", "fy", "fz"],
-            (Self::Odometer, _) => &["step", "v", "omega"],
-            (Self::LandmarkRangeBearing, _) => &["pose", "lx", "ly", "range", "bearing"],
-        }
+        self.0.columns(three_d)
     }
 
     /// How many leading columns are pose indices.
     pub fn index_columns(self) -> usize {
-        match self {
-            Self::ScanOdometry => 2,
-            _ => 1,
-        }
+        self.0.index_columns()
     }
 
     /// The dimension of the sensor's residual.
     pub fn residual_dim(self, three_d: bool) -> usize {
-        match (self, three_d) {
-            (Self::WheelEncoders | Self::ScanOdometry | Self::Odometer, _) => 3,
-            (Self::AbsolutePosition, false) | (Self::LandmarkRangeBearing, _) => 2,
-            _ => 3,
-        }
+        self.0.residual_dim(three_d)
+    }
+}
+
+impl PartialEq for SensorKind {
+    fn eq(&self, other: &Self) -> bool {
+        self.name() == other.name()
+    }
+}
+
+impl Eq for SensorKind {}
+
+impl std::fmt::Debug for SensorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.0.label())
+    }
+}
+
+impl Serialize for SensorKind {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for SensorKind {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        models::find(&name).ok_or_else(|| {
+            let known: Vec<String> = models::BUILT_IN
+                .iter()
+                .map(|k| format!("`{}`", k.name()))
+                .collect();
+            serde::de::Error::custom(format!(
+                "unknown variant `{name}`, expected one of {}",
+                known.join(", ")
+            ))
+        })
     }
 }
 
@@ -240,78 +273,17 @@ fn check_header(h: &Header, path: &Path) -> Result<(), FileError> {
     }
     let mut names = std::collections::BTreeSet::new();
     for (i, s) in h.sensors.iter().enumerate() {
-        let at = |f: &str| format!("sensors[{i}].{f}");
-        if s.name.is_empty()
-            || !s
-                .name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
-        {
+        let plain = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '-';
+        if s.name.is_empty() || !s.name.chars().all(plain) {
             return bad(
-                &at("name"),
+                &at(i, "name"),
                 format!("`{}` is not a plain file stem", s.name),
             );
         }
         if !names.insert(s.name.clone()) {
-            return bad(&at("name"), format!("`{}` names two sensors", s.name));
+            return bad(&at(i, "name"), format!("`{}` names two sensors", s.name));
         }
-        let dim = s.kind.residual_dim(h.three_d);
-        for (field, v) in [("sigma", &s.sigma), ("min_sigma", &s.min_sigma)] {
-            if v.len() != dim {
-                return bad(
-                    &at(field),
-                    format!("{} values; a {:?} residual has {dim}", v.len(), s.kind),
-                );
-            }
-            if let Some(x) = v.iter().find(|x| !(x.is_finite() && **x > 0.0)) {
-                return bad(&at(field), format!("{x} is not a positive σ"));
-            }
-        }
-        let params = s.kind.parameters(h.three_d);
-        for (name, value) in &s.calibration {
-            if !params.contains(&name.as_str()) {
-                return bad(
-                    &at("calibration"),
-                    format!("`{name}` is not a parameter of {:?} ({params:?})", s.kind),
-                );
-            }
-            if !value.is_finite() {
-                return bad(
-                    &at("calibration"),
-                    format!("{name} = {value} is not finite"),
-                );
-            }
-        }
-        if s.calibration_of.is_none()
-            && let Some(missing) = params.iter().find(|p| !s.calibration.contains_key(**p))
-        {
-            return bad(
-                &at("calibration"),
-                format!("no initial guess of `{missing}` (the parameters are {params:?})"),
-            );
-        }
-        if let Some(w) = &s.random_walk
-            && !(w.sigma.is_finite() && w.sigma > 0.0 && w.segment.is_finite() && w.segment > 0.0)
-        {
-            return bad(
-                &at("random_walk"),
-                "sigma and segment must be positive".into(),
-            );
-        }
-        // A sensor without parameters has no calibration variable to share or to copy per
-        // segment; accepting either would silently mean nothing.
-        if params.is_empty() && s.random_walk.is_some() {
-            return bad(
-                &at("random_walk"),
-                format!("{:?} has no calibration to drift", s.kind),
-            );
-        }
-        if params.is_empty() && s.calibration_of.is_some() {
-            return bad(
-                &at("calibration_of"),
-                format!("{:?} has no calibration to borrow", s.kind),
-            );
-        }
+        check_sensor(s, h.three_d).map_err(|(f, m)| invalid(path, 0, Some(&at(i, f)), m))?;
     }
     for (i, s) in h.sensors.iter().enumerate() {
         if let Some(other) = &s.calibration_of {
@@ -319,12 +291,63 @@ fn check_header(h: &Header, path: &Path) -> Result<(), FileError> {
                 Some(o) if o.kind == s.kind && o.calibration_of.is_none() => {}
                 _ => {
                     return bad(
-                        &format!("sensors[{i}].calibration_of"),
+                        &at(i, "calibration_of"),
                         format!("`{other}` is no sensor of the same kind with its own calibration"),
                     );
                 }
             }
         }
+    }
+    Ok(())
+}
+
+/// The header field `f` of sensor `i`.
+fn at(i: usize, f: &str) -> String {
+    format!("sensors[{i}].{f}")
+}
+
+/// Checks one sensor's fields but its name; on failure, the field and what is wrong with it.
+fn check_sensor(s: &SensorSpec, three_d: bool) -> Result<(), (&'static str, String)> {
+    let dim = s.kind.residual_dim(three_d);
+    for (field, v) in [("sigma", &s.sigma), ("min_sigma", &s.min_sigma)] {
+        if v.len() != dim {
+            let message = format!("{} values; a {:?} residual has {dim}", v.len(), s.kind);
+            return Err((field, message));
+        }
+        if let Some(x) = v.iter().find(|x| !(x.is_finite() && **x > 0.0)) {
+            return Err((field, format!("{x} is not a positive σ")));
+        }
+    }
+    let params = s.kind.parameters(three_d);
+    for (name, value) in &s.calibration {
+        if !params.contains(&name.as_str()) {
+            let message = format!("`{name}` is not a parameter of {:?} ({params:?})", s.kind);
+            return Err(("calibration", message));
+        }
+        if !value.is_finite() {
+            return Err(("calibration", format!("{name} = {value} is not finite")));
+        }
+    }
+    if s.calibration_of.is_none()
+        && let Some(missing) = params.iter().find(|p| !s.calibration.contains_key(**p))
+    {
+        let message = format!("no initial guess of `{missing}` (the parameters are {params:?})");
+        return Err(("calibration", message));
+    }
+    if let Some(w) = &s.random_walk
+        && !(w.sigma.is_finite() && w.sigma > 0.0 && w.segment.is_finite() && w.segment > 0.0)
+    {
+        return Err(("random_walk", "sigma and segment must be positive".into()));
+    }
+    // A sensor without parameters has no calibration variable to share or to copy per
+    // segment; accepting either would silently mean nothing.
+    if params.is_empty() && s.random_walk.is_some() {
+        let message = format!("{:?} has no calibration to drift", s.kind);
+        return Err(("random_walk", message));
+    }
+    if params.is_empty() && s.calibration_of.is_some() {
+        let message = format!("{:?} has no calibration to borrow", s.kind);
+        return Err(("calibration_of", message));
     }
     Ok(())
 }

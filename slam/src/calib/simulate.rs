@@ -14,13 +14,15 @@
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 
-use nalgebra::{Vector2, Vector3, Vector6};
+use nalgebra::{Vector3, Vector6};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use sextant_manifolds::{LieGroup, Se2, Se3};
 
+use super::CalibrationError;
 use super::dataset::{Dataset, FORMAT, Header, RandomWalk, Row, SensorKind, SensorSpec, TruthRow};
+use super::model::Trajectory;
 use crate::SlamError;
 
 /// A simulated scenario.
@@ -42,33 +44,38 @@ impl Scenario {
         }
     }
 
-    /// The nominal calibration: the initial guesses written for the solver, and the truth
-    /// unless overridden.
-    pub fn nominal(self) -> &'static [(&'static str, f64)] {
+    /// The scenario's sensor kinds (the loop closures are rows of the scan sensor's kind).
+    fn kinds(self) -> [SensorKind; 3] {
         match self {
-            Self::DiffDrive => &[
-                ("r_left", 0.1),
-                ("r_right", 0.1),
-                ("baseline", 0.5),
-                ("extrinsic_x", 0.3),
-                ("extrinsic_y", 0.0),
-                ("extrinsic_theta", 0.0),
-                ("lever_x", 0.0),
-                ("lever_y", 0.0),
+            Self::DiffDrive => [
+                SensorKind::WheelEncoders,
+                SensorKind::ScanOdometry,
+                SensorKind::AbsolutePosition,
             ],
-            Self::Imu3d => &[
-                ("gyro_bias_x", 0.0),
-                ("gyro_bias_y", 0.0),
-                ("gyro_bias_z", 0.0),
-                ("gyro_scale", 0.0),
-                ("accel_bias_x", 0.0),
-                ("accel_bias_y", 0.0),
-                ("accel_bias_z", 0.0),
-                ("lever_x", 0.0),
-                ("lever_y", 0.0),
-                ("lever_z", 0.0),
+            Self::Imu3d => [
+                SensorKind::Gyroscope,
+                SensorKind::Accelerometer,
+                SensorKind::AbsolutePosition,
             ],
         }
+    }
+
+    fn three_d(self) -> bool {
+        self == Self::Imu3d
+    }
+
+    /// The nominal calibration, the scenario's sensors' [nominal
+    /// values](crate::calib::model::SensorModel::nominal): the initial guesses written for the
+    /// solver, and the truth unless overridden.
+    pub fn nominal(self) -> Vec<(&'static str, f64)> {
+        let three_d = self.three_d();
+        self.kinds()
+            .iter()
+            .flat_map(|k| {
+                let names = k.parameters(three_d).iter().copied();
+                names.zip(k.model().nominal(three_d))
+            })
+            .collect()
     }
 }
 
@@ -149,23 +156,35 @@ const LOOP_SIGMA: [f64; 3] = [0.02, 0.02, 0.005];
 const GNSS_SIGMA: f64 = 0.05;
 const GNSS_EVERY: usize = 10;
 
-fn normal(sigma: f64) -> Result<Normal<f64>, SlamError> {
-    Normal::new(0.0, sigma.max(0.0)).map_err(|e| SlamError::Graph {
-        message: format!("noise σ {sigma}: {e}"),
+fn normal(sigma: f64) -> Result<Normal<f64>, CalibrationError> {
+    Normal::new(0.0, sigma.max(0.0)).map_err(|e| CalibrationError::Noise {
+        sigma,
+        message: e.to_string(),
     })
+}
+
+/// The noise distributions of σ `sigma` each, times the noise scale `k`.
+fn normals(sigma: &[f64], k: f64) -> Result<Vec<Normal<f64>>, CalibrationError> {
+    sigma.iter().map(|s| normal(s * k)).collect()
 }
 
 /// The true value of `name` at time `t`.
 struct Truth<'a> {
     opts: &'a SimOptions,
+    nominal: Vec<(&'static str, f64)>,
 }
 
-impl Truth<'_> {
+impl<'a> Truth<'a> {
+    fn new(opts: &'a SimOptions) -> Self {
+        Self {
+            opts,
+            nominal: opts.scenario.nominal(),
+        }
+    }
+
     fn at(&self, name: &str, t: f64) -> f64 {
         let nominal = self
-            .opts
-            .scenario
-            .nominal()
+            .nominal
             .iter()
             .find(|(n, _)| *n == name)
             .map_or(0.0, |(_, v)| *v);
@@ -174,22 +193,19 @@ impl Truth<'_> {
     }
 }
 
-fn check(opts: &SimOptions) -> Result<(), SlamError> {
-    let names: Vec<&str> = opts.scenario.nominal().iter().map(|(n, _)| *n).collect();
+fn check(opts: &SimOptions) -> Result<(), CalibrationError> {
+    let names: Vec<&'static str> = opts.scenario.nominal().iter().map(|(n, _)| *n).collect();
     for name in opts.truth.keys().chain(opts.drift.keys()) {
         if !names.contains(&name.as_str()) {
-            return Err(SlamError::Graph {
-                message: format!(
-                    "`{name}` is not a parameter of {} (they are {names:?})",
-                    opts.scenario.name()
-                ),
+            return Err(CalibrationError::UnknownParameter {
+                name: name.clone(),
+                scenario: opts.scenario.name(),
+                names,
             });
         }
     }
     if !(opts.noise_scale.is_finite() && opts.noise_scale >= 0.0) || opts.laps == 0 {
-        return Err(SlamError::Graph {
-            message: "the noise scale must be ≥ 0 and laps ≥ 1".into(),
-        });
+        return Err(CalibrationError::BadSimulation);
     }
     Ok(())
 }
@@ -203,43 +219,82 @@ pub fn simulate(opts: &SimOptions) -> Result<Dataset, SlamError> {
     }
 }
 
-fn calibration(opts: &SimOptions, names: &[&str]) -> BTreeMap<String, f64> {
-    opts.scenario
-        .nominal()
-        .iter()
-        .filter(|(n, _)| names.contains(n))
-        .map(|(n, v)| (n.to_string(), *v))
-        .collect()
-}
-
 /// A sensor with the nominal calibration as initial guesses, nominal σ = `sigma` times the
 /// noise scale and Σ_min a quarter of it (σ_min = σ/2).
-fn sensor(
-    opts: &SimOptions,
-    name: &str,
-    kind: SensorKind,
-    sigma: &[f64],
-    three_d: bool,
-) -> SensorSpec {
+fn sensor(opts: &SimOptions, name: &str, kind: SensorKind, sigma: &[f64]) -> SensorSpec {
     let k = opts.noise_scale.max(1e-3);
+    let params = kind.parameters(opts.scenario.three_d());
     SensorSpec {
         name: name.into(),
         kind,
         sigma: sigma.iter().map(|s| s * k).collect(),
         min_sigma: sigma.iter().map(|s| 0.5 * s * k).collect(),
-        calibration: calibration(opts, kind.parameters(three_d)),
+        calibration: opts
+            .scenario
+            .nominal()
+            .iter()
+            .filter(|(n, _)| params.contains(n))
+            .map(|(n, v)| (n.to_string(), *v))
+            .collect(),
         calibration_of: None,
         random_walk: None,
     }
 }
 
 fn true_calibration(opts: &SimOptions) -> BTreeMap<String, f64> {
-    let t = Truth { opts };
-    opts.scenario
-        .nominal()
+    let t = Truth::new(opts);
+    t.nominal
         .iter()
         .map(|(n, _)| (n.to_string(), t.at(n, 0.0)))
         .collect()
+}
+
+/// Simulates rows through the sensor models, from one ground truth, one true calibration and
+/// one noise stream.
+struct Simulator<'a> {
+    truth: Truth<'a>,
+    trajectory: Trajectory<'a>,
+    dt: f64,
+    rng: StdRng,
+}
+
+impl Simulator<'_> {
+    /// The row of `kind` on the pose indices `poses`, with the noise `noise` on its values.
+    fn row(
+        &mut self,
+        kind: SensorKind,
+        poses: Vec<usize>,
+        noise: &[Normal<f64>],
+    ) -> Result<Row, SlamError> {
+        let t = poses[0] as f64 * self.dt;
+        let three_d = self.truth.opts.scenario.three_d();
+        let params: Vec<f64> = kind
+            .parameters(three_d)
+            .iter()
+            .map(|n| self.truth.at(n, t))
+            .collect();
+        let rng = &mut self.rng;
+        let values = kind
+            .model()
+            .simulate(&self.trajectory, &poses, &params, &mut |i| {
+                noise[i].sample(rng)
+            })?;
+        Ok(Row {
+            poses,
+            values,
+            line: 0,
+        })
+    }
+
+    /// The rows of `kind` on each pose index set of `at`.
+    fn rows(
+        &mut self,
+        kind: SensorKind,
+        at: impl IntoIterator<Item = Vec<usize>>,
+        noise: &[Normal<f64>],
+    ) -> Result<Vec<Row>, SlamError> {
+        at.into_iter().map(|p| self.row(kind, p, noise)).collect()
+    }
 }
 
 /// The body twist (v, ω) of the diff-drive path at time `t`.
@@ -263,87 +318,52 @@ fn command(motion: Motion, t: f64, lap_time: f64) -> (f64, f64) {
     }
 }
 
-fn diff_drive(opts: &SimOptions) -> Result<Dataset, SlamError> {
-    let mut rng = StdRng::seed_from_u64(opts.seed);
-    let truth = Truth { opts };
-    let dt = 0.1;
-    let lap_time = 20.0 + 2.0 * PI / 0.5;
-    let poses = (opts.laps as f64 * lap_time / dt).round() as usize + 1;
-    let k = opts.noise_scale;
-    let enc = normal(ENCODER_SIGMA * k)?;
+/// The diff-drive robot's time step [s] and lap time [s].
+const DIFF_DRIVE_DT: f64 = 0.1;
+const LAP_TIME: f64 = 20.0 + 2.0 * PI / 0.5;
+
+/// The diff-drive path: its poses and the twist of each step.
+fn planar_path(opts: &SimOptions) -> (Vec<Se2>, Vec<Vector3<f64>>) {
+    let dt = DIFF_DRIVE_DT;
+    let poses = (opts.laps as f64 * LAP_TIME / dt).round() as usize + 1;
     let mut x = vec![Se2::identity()];
-    let mut wheels = Vec::with_capacity(poses);
+    let mut twists = Vec::with_capacity(poses - 1);
     for step in 0..poses - 1 {
-        let t = step as f64 * dt;
-        let (v, w) = command(opts.motion, t, lap_time);
-        let (rl, rr, b) = (
-            truth.at("r_left", t),
-            truth.at("r_right", t),
-            truth.at("baseline", t),
-        );
-        // The wheels' true angle increments for this arc, then encoder noise.
-        let dl = (v * dt - w * dt * b / 2.0) / rl + enc.sample(&mut rng);
-        let dr = (v * dt + w * dt * b / 2.0) / rr + enc.sample(&mut rng);
-        let next = x[step].compose(&Se2::exp(&Vector3::new(v * dt, 0.0, w * dt)));
-        x.push(next);
-        wheels.push(Row {
-            poses: vec![step],
-            values: vec![dl, dr],
-            line: 0,
-        });
+        let (v, w) = command(opts.motion, step as f64 * dt, LAP_TIME);
+        let tau = Vector3::new(v * dt, 0.0, w * dt);
+        x.push(x[step].compose(&Se2::exp(&tau)));
+        twists.push(tau);
     }
-    let extrinsic = |t: f64| {
-        Se2::new(
-            truth.at("extrinsic_x", t),
-            truth.at("extrinsic_y", t),
-            truth.at("extrinsic_theta", t),
-        )
-    };
-    let relative =
-        |i: usize, j: usize, rng: &mut StdRng, sigma: [f64; 3]| -> Result<Vec<f64>, SlamError> {
-            let l = extrinsic(i as f64 * dt);
-            let z = l
-                .inverse()
-                .compose(&x[i].inverse())
-                .compose(&x[j])
-                .compose(&l);
-            let n = z.compose(&Se2::new(
-                normal(sigma[0] * k)?.sample(rng),
-                normal(sigma[1] * k)?.sample(rng),
-                normal(sigma[2] * k)?.sample(rng),
-            ));
-            let [a, b, c] = n.to_xyt();
-            Ok(vec![a, b, c])
-        };
-    let mut scan = Vec::new();
-    for i in (0..poses - SCAN_EVERY).step_by(SCAN_EVERY) {
-        scan.push(Row {
-            poses: vec![i, i + SCAN_EVERY],
-            values: relative(i, i + SCAN_EVERY, &mut rng, SCAN_SIGMA)?,
-            line: 0,
-        });
-    }
-    // Loop closures: pose pairs at least one oval apart in time that are within 1 m and 30°.
+    (x, twists)
+}
+
+/// The loop closures: `opts.loop_closures` true ones, pose pairs at least one oval apart in
+/// time that are within 1 m and 30°, then the false ones, drawn as Vertigo draws outliers;
+/// with the indices of the false rows.
+fn loop_closures(
+    sim: &mut Simulator<'_>,
+    x: &[Se2],
+    opts: &SimOptions,
+) -> Result<(Vec<Row>, Vec<usize>), SlamError> {
+    let poses = x.len();
     let mut candidates = Vec::new();
     for i in (0..poses).step_by(7) {
-        for j in (i + (lap_time / dt) as usize / 2..poses).step_by(7) {
+        for j in (i + (LAP_TIME / DIFF_DRIVE_DT) as usize / 2..poses).step_by(7) {
             let d = x[i].inverse().compose(&x[j]);
             if d.translation().norm() < 1.0 && d.angle().abs() < PI / 6.0 {
                 candidates.push((i, j));
             }
         }
     }
+    let noise = normals(&LOOP_SIGMA, opts.noise_scale)?;
     let mut loops = Vec::new();
     let mut outliers = Vec::new();
     for _ in 0..opts.loop_closures.min(candidates.len()) {
-        let (i, j) = candidates.swap_remove(rng.random_range(0..candidates.len()));
-        loops.push(Row {
-            poses: vec![i, j],
-            values: relative(i, j, &mut rng, LOOP_SIGMA)?,
-            line: 0,
-        });
+        let (i, j) = candidates.swap_remove(sim.rng.random_range(0..candidates.len()));
+        loops.push(sim.row(SensorKind::ScanOdometry, vec![i, j], &noise)?);
     }
     let (m, a) = (normal(0.3)?, normal(10f64.to_radians())?);
+    let rng = &mut sim.rng;
     while outliers.len() < opts.false_loop_closures {
         let i = rng.random_range(0..poses);
         let j = rng.random_range(0..poses);
@@ -354,10 +374,16 @@ fn diff_drive(opts: &SimOptions) -> Result<Dataset, SlamError> {
         outliers.push(loops.len());
         loops.push(Row {
             poses: vec![i.min(j), i.max(j)],
-            values: vec![m.sample(&mut rng), m.sample(&mut rng), a.sample(&mut rng)],
+            values: vec![m.sample(rng), m.sample(rng), a.sample(rng)],
             line: 0,
         });
     }
+    Ok((loops, outliers))
+}
+
+/// The diff-drive scenario's sensors: wheels (drifting when asked), the scan sensor, the loop
+/// closures that borrow its extrinsic, and the antenna when asked.
+fn diff_drive_sensors(opts: &SimOptions) -> Vec<SensorSpec> {
     let wheel_sigma = [
         0.1 * ENCODER_SIGMA / 2f64.sqrt(),
         1e-4,
@@ -370,45 +396,57 @@ fn diff_drive(opts: &SimOptions) -> Result<Dataset, SlamError> {
     let mut sensors = vec![
         SensorSpec {
             random_walk: walk,
-            ..sensor(
-                opts,
-                "wheels",
-                SensorKind::WheelEncoders,
-                &wheel_sigma,
-                false,
-            )
+            ..sensor(opts, "wheels", SensorKind::WheelEncoders, &wheel_sigma)
         },
-        sensor(opts, "scan", SensorKind::ScanOdometry, &SCAN_SIGMA, false),
+        sensor(opts, "scan", SensorKind::ScanOdometry, &SCAN_SIGMA),
         SensorSpec {
             calibration: BTreeMap::new(),
             calibration_of: Some("scan".into()),
-            ..sensor(opts, "loops", SensorKind::ScanOdometry, &LOOP_SIGMA, false)
+            ..sensor(opts, "loops", SensorKind::ScanOdometry, &LOOP_SIGMA)
         },
     ];
+    if opts.absolute_positions {
+        let gnss = sensor(opts, "gnss", SensorKind::AbsolutePosition, &[GNSS_SIGMA; 2]);
+        sensors.push(gnss);
+    }
+    sensors
+}
+
+fn diff_drive(opts: &SimOptions) -> Result<Dataset, SlamError> {
+    let (dt, k) = (DIFF_DRIVE_DT, opts.noise_scale);
+    let (x, twists) = planar_path(opts);
+    let poses = x.len();
+    let mut sim = Simulator {
+        truth: Truth::new(opts),
+        trajectory: Trajectory::Planar {
+            poses: &x,
+            twists: &twists,
+            dt,
+        },
+        dt,
+        rng: StdRng::seed_from_u64(opts.seed),
+    };
+    let encoders = normals(&[ENCODER_SIGMA; 2], k)?;
+    let wheels = sim.rows(
+        SensorKind::WheelEncoders,
+        (0..poses - 1).map(|step| vec![step]),
+        &encoders,
+    )?;
+    let scan = sim.rows(
+        SensorKind::ScanOdometry,
+        (0..poses - SCAN_EVERY)
+            .step_by(SCAN_EVERY)
+            .map(|i| vec![i, i + SCAN_EVERY]),
+        &normals(&SCAN_SIGMA, k)?,
+    )?;
+    let (loops, outliers) = loop_closures(&mut sim, &x, opts)?;
     let mut streams = vec![wheels, scan, loops];
     if opts.absolute_positions {
-        let g = normal(GNSS_SIGMA * k)?;
-        let rows = (0..poses)
-            .step_by(GNSS_EVERY)
-            .map(|i| {
-                let t = i as f64 * dt;
-                let arm = Vector2::new(truth.at("lever_x", t), truth.at("lever_y", t));
-                let p = x[i].translation() + x[i].rotation().act(&arm);
-                Row {
-                    poses: vec![i],
-                    values: vec![p.x + g.sample(&mut rng), p.y + g.sample(&mut rng)],
-                    line: 0,
-                }
-            })
-            .collect();
-        sensors.push(sensor(
-            opts,
-            "gnss",
+        streams.push(sim.rows(
             SensorKind::AbsolutePosition,
-            &[GNSS_SIGMA; 2],
-            false,
-        ));
-        streams.push(rows);
+            (0..poses).step_by(GNSS_EVERY).map(|i| vec![i]),
+            &normals(&[GNSS_SIGMA; 2], k)?,
+        )?);
     }
     let ground_truth = x
         .iter()
@@ -425,101 +463,81 @@ fn diff_drive(opts: &SimOptions) -> Result<Dataset, SlamError> {
     }
     Ok(Dataset {
         header: Header {
-            format: FORMAT.into(),
-            scenario: Scenario::DiffDrive.name().into(),
-            three_d: false,
-            dt,
-            poses,
-            sensors,
-            true_calibration: true_calibration(opts),
-            true_drift: opts.drift.clone(),
             outliers: outlier_rows,
+            ..header(opts, dt, poses, diff_drive_sensors(opts))
         },
         streams,
         ground_truth: Some(ground_truth),
     })
 }
 
+/// A header of the scenario `opts` asks for, without outliers.
+fn header(opts: &SimOptions, dt: f64, poses: usize, sensors: Vec<SensorSpec>) -> Header {
+    Header {
+        format: FORMAT.into(),
+        scenario: opts.scenario.name().into(),
+        three_d: opts.scenario.three_d(),
+        dt,
+        poses,
+        sensors,
+        true_calibration: true_calibration(opts),
+        true_drift: opts.drift.clone(),
+        outliers: BTreeMap::new(),
+    }
+}
+
+/// The imu-3d path at time `t`: a helix of radius 5 m climbing 0.2 m/s, heading along the
+/// path, rolling and pitching by ±0.2 rad: enough excitation for the biases, the scale and the
+/// lever arm.
+fn helix(t: f64) -> Se3 {
+    let w = 2.0 * PI / 30.0;
+    let p = Vector3::new(5.0 * (w * t).cos(), 5.0 * (w * t).sin(), 0.2 * t);
+    let yaw = w * t + PI / 2.0;
+    let turn = |axis: usize, angle: f64| {
+        let mut tau = Vector6::zeros();
+        tau[axis] = angle;
+        Se3::exp(&tau)
+    };
+    let rot = turn(5, yaw)
+        .compose(&turn(4, 0.2 * (0.7 * t).sin()))
+        .compose(&turn(3, 0.2 * (0.5 * t).sin()));
+    Se3::from_parts(*rot.rotation(), p)
+}
+
 fn imu_3d(opts: &SimOptions) -> Result<Dataset, SlamError> {
-    let mut rng = StdRng::seed_from_u64(opts.seed);
-    let truth = Truth { opts };
     let k = opts.noise_scale;
     let dt = 0.05;
     let duration = 30.0 * opts.laps as f64;
     let poses = (duration / dt).round() as usize + 1;
-    // A helix of radius 5 m climbing 0.2 m/s, heading along the path, rolling and pitching
-    // by ±0.2 rad: enough excitation for the biases, the scale and the lever arm.
-    let pose_at = |t: f64| {
-        let w = 2.0 * PI / 30.0;
-        let p = Vector3::new(5.0 * (w * t).cos(), 5.0 * (w * t).sin(), 0.2 * t);
-        let yaw = w * t + PI / 2.0;
-        let rot = Se3::exp(&Vector6::new(0.0, 0.0, 0.0, 0.0, 0.0, yaw))
-            .compose(&Se3::exp(&Vector6::new(
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                0.2 * (0.7 * t).sin(),
-                0.0,
-            )))
-            .compose(&Se3::exp(&Vector6::new(
-                0.0,
-                0.0,
-                0.0,
-                0.2 * (0.5 * t).sin(),
-                0.0,
-                0.0,
-            )));
-        Se3::from_parts(*rot.rotation(), p)
-    };
     // The world frame is the first pose's: x₀ is a pure yaw, so gravity stays along −z.
-    let origin = pose_at(0.0).inverse();
+    let origin = helix(0.0).inverse();
     let x: Vec<Se3> = (0..poses)
-        .map(|i| origin.compose(&pose_at(i as f64 * dt)))
+        .map(|i| origin.compose(&helix(i as f64 * dt)))
         .collect();
-    let (gyro_n, acc_n, gnss_n) = (normal(0.002 * k)?, normal(0.02 * k)?, normal(0.02 * k)?);
-    let vec3 = |prefix: &str, t: f64| {
-        Vector3::new(
-            truth.at(&format!("{prefix}_x"), t),
-            truth.at(&format!("{prefix}_y"), t),
-            truth.at(&format!("{prefix}_z"), t),
-        )
+    let mut sim = Simulator {
+        truth: Truth::new(opts),
+        trajectory: Trajectory::Spatial { poses: &x, dt },
+        dt,
+        rng: StdRng::seed_from_u64(opts.seed),
     };
-    let mut gyro = Vec::new();
-    for i in 0..poses - 1 {
-        let t = i as f64 * dt;
-        let rel = x[i].rotation().inverse().compose(x[i + 1].rotation());
-        let omega = sextant_manifolds::So3::log(&rel) / dt;
-        let m = omega / (1.0 + truth.at("gyro_scale", t)) + vec3("gyro_bias", t);
-        gyro.push(Row {
-            poses: vec![i],
-            values: (0..3).map(|c| m[c] + gyro_n.sample(&mut rng)).collect(),
-            line: 0,
-        });
-    }
-    let gravity = super::sensors::GRAVITY;
-    let mut accel = Vec::new();
-    for i in 1..poses - 1 {
-        let t = i as f64 * dt;
-        let a = (x[i + 1].translation() - 2.0 * x[i].translation() + x[i - 1].translation())
-            / (dt * dt);
-        let f = x[i].rotation().inverse().act(&(a - gravity)) + vec3("accel_bias", t);
-        accel.push(Row {
-            poses: vec![i],
-            values: (0..3).map(|c| f[c] + acc_n.sample(&mut rng)).collect(),
-            line: 0,
-        });
-    }
-    let mut gnss = Vec::new();
-    for i in (0..poses).step_by(GNSS_EVERY) {
-        let t = i as f64 * dt;
-        let p = x[i].translation() + x[i].rotation().act(&vec3("lever", t));
-        gnss.push(Row {
-            poses: vec![i],
-            values: (0..3).map(|c| p[c] + gnss_n.sample(&mut rng)).collect(),
-            line: 0,
-        });
-    }
+    let one = |i: usize| vec![i];
+    let streams = vec![
+        sim.rows(
+            SensorKind::Gyroscope,
+            (0..poses - 1).map(one),
+            &normals(&[0.002; 3], k)?,
+        )?,
+        sim.rows(
+            SensorKind::Accelerometer,
+            (1..poses - 1).map(one),
+            &normals(&[0.02; 3], k)?,
+        )?,
+        sim.rows(
+            SensorKind::AbsolutePosition,
+            (0..poses).step_by(GNSS_EVERY).map(one),
+            &normals(&[0.02; 3], k)?,
+        )?,
+    ];
     let ground_truth = x
         .iter()
         .enumerate()
@@ -529,23 +547,14 @@ fn imu_3d(opts: &SimOptions) -> Result<Dataset, SlamError> {
             values: p.to_translation_quaternion().to_vec(),
         })
         .collect();
+    let sensors = vec![
+        sensor(opts, "gyro", SensorKind::Gyroscope, &[0.002 * dt; 3]),
+        sensor(opts, "accel", SensorKind::Accelerometer, &[0.02; 3]),
+        sensor(opts, "gnss", SensorKind::AbsolutePosition, &[0.02; 3]),
+    ];
     Ok(Dataset {
-        header: Header {
-            format: FORMAT.into(),
-            scenario: Scenario::Imu3d.name().into(),
-            three_d: true,
-            dt,
-            poses,
-            sensors: vec![
-                sensor(opts, "gyro", SensorKind::Gyroscope, &[0.002 * dt; 3], true),
-                sensor(opts, "accel", SensorKind::Accelerometer, &[0.02; 3], true),
-                sensor(opts, "gnss", SensorKind::AbsolutePosition, &[0.02; 3], true),
-            ],
-            true_calibration: true_calibration(opts),
-            true_drift: opts.drift.clone(),
-            outliers: BTreeMap::new(),
-        },
-        streams: vec![gyro, accel, gnss],
+        header: header(opts, dt, poses, sensors),
+        streams,
         ground_truth: Some(ground_truth),
     })
 }

@@ -19,20 +19,17 @@ use sextant_core::Optimizer as _;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use nalgebra::{DVector, SVector, Vector2, Vector3};
+use nalgebra::{DVector, Vector3};
 use sextant_core::{
-    AutoDiff, Factor, FactorId, Key, LevenbergMarquardt, Marginals, NoiseModel, Options, Problem,
-    Summary,
+    Factor, FactorId, Key, LevenbergMarquardt, Marginals, NoiseModel, Options, Problem, Summary,
 };
-use sextant_factors::Prior;
 use sextant_manifolds::{LieGroup, Se2, Se3, So3};
 use sextant_robust::{Dce, Dcs, SwitchFunction, Switchable, covariance, covariance_variable};
 
-use super::dataset::{Dataset, Row, SensorKind, SensorSpec};
-use super::sensors::{
-    AbsolutePosition, Accelerometer, Gyroscope, LandmarkRangeBearing, Odometer, ScanOdometry,
-    WheelOdometry, random_walk, wheel_twist,
-};
+use super::CalibrationError;
+use super::dataset::{Dataset, Row, SensorSpec};
+use super::model::{Role, RowContext, Space, pose_key};
+use super::models;
 use crate::SlamError;
 use crate::io::se2_to_se3;
 use crate::metrics::{Alignment, evaluate};
@@ -180,24 +177,10 @@ pub struct Calibrated {
     pub rejected_loops: Vec<usize>,
 }
 
-/// The weak prior's σ of parameter `name` at initial value `initial`.
+/// The weak prior's σ of parameter `name` at initial value `initial`, as the registered
+/// sensor model that has the parameter says (1 for a name no model has).
 pub fn prior_sigma(name: &str, initial: f64) -> f64 {
-    match name {
-        "r_left" | "r_right" | "baseline" => 0.5 * initial.abs().max(0.01),
-        "extrinsic_x" | "extrinsic_y" | "extrinsic_theta" => 0.5,
-        n if n.starts_with("lever") => 1.0,
-        n if n.starts_with("gyro_bias") => 0.1,
-        "gyro_scale" => 0.1,
-        n if n.starts_with("accel_bias") => 1.0,
-        // The scale like the wheel radii (half its guess), the bias like a gyroscope's.
-        "velocity_scale" => 0.5 * initial.abs().max(0.01),
-        "yaw_rate_bias" => 0.1,
-        _ => 1.0,
-    }
-}
-
-fn pose_key(i: usize) -> Key {
-    Key::new('x', i as u64)
+    models::owner_of(name).map_or(1.0, |m| m.prior_sigma(name, initial))
 }
 
 /// One calibration variable: a key and the parameters it holds, in order.
@@ -207,6 +190,7 @@ struct Block {
     sensor: usize,
     names: Vec<String>,
     t: f64,
+    space: Space,
 }
 
 /// Where each sensor's calibration lives: blocks per segment.
@@ -250,12 +234,9 @@ fn value(spec: &SensorSpec, name: &str, overrides: &BTreeMap<String, f64>) -> f6
         .unwrap_or_else(|| spec.initial(name))
 }
 
-fn vector<const N: usize>(
-    spec: &SensorSpec,
-    names: &[&str],
-    o: &BTreeMap<String, f64>,
-) -> SVector<f64, N> {
-    SVector::from_iterator(names.iter().map(|n| value(spec, n, o)))
+/// The values of the parameters `names` of `spec`, overrides first.
+fn values(spec: &SensorSpec, names: &[&str], o: &BTreeMap<String, f64>) -> Vec<f64> {
+    names.iter().map(|n| value(spec, n, o)).collect()
 }
 
 /// Adds the calibration variables (with weak priors and random walks when estimated).
@@ -266,125 +247,95 @@ fn add_calibration(
 ) -> Result<Layout, SlamError> {
     let h = &data.header;
     let duration = h.dt * (h.poses - 1) as f64;
-    let mut blocks = Vec::new();
-    let mut segment = Vec::new();
-    let o = &opts.override_calibration;
+    let mut layout = Layout {
+        blocks: Vec::new(),
+        segment: Vec::new(),
+    };
     for (si, spec) in h.sensors.iter().enumerate() {
-        let params = spec.kind.parameters(h.three_d);
-        // A borrowed calibration lives in its owner's blocks; a sensor without parameters
-        // (known landmarks) has no variable and so no prior either.
-        if spec.calibration_of.is_some() || params.is_empty() {
-            blocks.push(Vec::new());
-            segment.push(None);
-            continue;
-        }
-        let len = spec.random_walk.map(|w| w.segment);
-        let segments = len.map_or(1, |l| ((duration / l).ceil() as usize).max(1));
-        let mut per_segment = Vec::new();
-        for seg in 0..segments {
-            let t = len.map_or(0.0, |l| seg as f64 * l);
-            let id = (si * 10_000 + seg) as u64;
-            let mut b = Vec::new();
-            let key = Key::new('k', id);
-            match spec.kind {
-                SensorKind::WheelEncoders | SensorKind::Accelerometer => {
-                    problem.add_variable(key, vector::<3>(spec, params, o));
-                    b.push(Block {
-                        key,
-                        sensor: si,
-                        names: own(params),
-                        t,
-                    });
-                }
-                SensorKind::ScanOdometry => {
-                    let v = vector::<3>(spec, params, o);
-                    problem.add_variable(key, Se2::new(v[0], v[1], v[2]));
-                    b.push(Block {
-                        key,
-                        sensor: si,
-                        names: own(params),
-                        t,
-                    });
-                }
-                SensorKind::AbsolutePosition if h.three_d => {
-                    problem.add_variable(key, vector::<3>(spec, params, o));
-                    b.push(Block {
-                        key,
-                        sensor: si,
-                        names: own(params),
-                        t,
-                    });
-                }
-                SensorKind::AbsolutePosition | SensorKind::Odometer => {
-                    problem.add_variable(key, vector::<2>(spec, params, o));
-                    b.push(Block {
-                        key,
-                        sensor: si,
-                        names: own(params),
-                        t,
-                    });
-                }
-                // No parameters: skipped above.
-                SensorKind::LandmarkRangeBearing => {}
-                SensorKind::Gyroscope => {
-                    problem.add_variable(key, vector::<3>(spec, &params[..3], o));
-                    b.push(Block {
-                        key,
-                        sensor: si,
-                        names: own(&params[..3]),
-                        t,
-                    });
-                    let scale = Key::new('q', id);
-                    problem.add_variable(scale, vector::<1>(spec, &params[3..], o));
-                    b.push(Block {
-                        key: scale,
-                        sensor: si,
-                        names: own(&params[3..]),
-                        t,
-                    });
-                }
-            }
-            per_segment.push(b);
-        }
-        blocks.push(per_segment);
-        segment.push(len);
+        let (blocks, len) = sensor_blocks(problem, spec, si, duration, h.three_d, opts)?;
+        layout.blocks.push(blocks);
+        layout.segment.push(len);
     }
-    let layout = Layout { blocks, segment };
-    for (si, segs) in layout.blocks.iter().enumerate() {
-        let spec = &h.sensors[si];
-        for (seg, bs) in segs.iter().enumerate() {
-            for b in bs {
-                if !opts.formulation.calibrates() {
-                    problem.set_constant(b.key, true)?;
-                    continue;
-                }
-                if seg == 0 {
-                    add_prior(problem, spec, b, o)?;
-                } else if let Some(w) = spec.random_walk {
-                    let prev = segs[seg - 1]
-                        .iter()
-                        .find(|p| p.names == b.names)
-                        .map(|p| p.key)
-                        .ok_or_else(|| SlamError::Graph {
-                            message: "calibration segments differ".into(),
-                        })?;
-                    add_walk(
-                        problem,
-                        prev,
-                        b.key,
-                        b.names.len(),
-                        spec.kind,
-                        w.sigma * w.segment.sqrt(),
-                    )?;
-                }
-            }
-        }
+    for (spec, segs) in h.sensors.iter().zip(&layout.blocks) {
+        constrain_blocks(problem, spec, segs, opts)?;
     }
     Ok(layout)
 }
 
-fn own(names: &[&str]) -> Vec<String> {
-    names.iter().map(|s| s.to_string()).collect()
+/// Adds the calibration variables of sensor `si`: its blocks per segment of a random walk
+/// (one segment when it does not drift), and the segment length.
+fn sensor_blocks(
+    problem: &mut Problem,
+    spec: &SensorSpec,
+    si: usize,
+    duration: f64,
+    three_d: bool,
+    opts: &CalibrateOptions,
+) -> Result<(Vec<Vec<Block>>, Option<f64>), SlamError> {
+    let model = spec.kind.model();
+    let params = model.parameters(three_d);
+    // A borrowed calibration lives in its owner's blocks; a sensor without parameters
+    // (known landmarks) has no variable and so no prior either.
+    if spec.calibration_of.is_some() || params.is_empty() {
+        return Ok((Vec::new(), None));
+    }
+    let len = spec.random_walk.map(|w| w.segment);
+    let segments = len.map_or(1, |l| ((duration / l).ceil() as usize).max(1));
+    let shapes = model.blocks(three_d);
+    let keys = problem.allocate_keys((segments * shapes.len()) as u64);
+    let mut per_segment = Vec::with_capacity(segments);
+    for seg in 0..segments {
+        let t = len.map_or(0.0, |l| seg as f64 * l);
+        let mut start = 0;
+        let mut blocks = Vec::with_capacity(shapes.len());
+        for (bi, shape) in shapes.iter().enumerate() {
+            let names = &params[start..start + shape.len];
+            start += shape.len;
+            let key = keys.key((seg * shapes.len() + bi) as u64);
+            let initial = values(spec, names, &opts.override_calibration);
+            problem.add_variable_boxed(key, shape.space.variable(&initial)?);
+            blocks.push(Block {
+                key,
+                sensor: si,
+                names: names.iter().map(|s| s.to_string()).collect(),
+                t,
+                space: shape.space,
+            });
+        }
+        per_segment.push(blocks);
+    }
+    Ok((per_segment, len))
+}
+
+/// Holds a sensor's blocks constant, or gives the first segment a weak prior and ties each
+/// later segment to the one before by the random walk.
+fn constrain_blocks(
+    problem: &mut Problem,
+    spec: &SensorSpec,
+    segs: &[Vec<Block>],
+    opts: &CalibrateOptions,
+) -> Result<(), SlamError> {
+    for (seg, bs) in segs.iter().enumerate() {
+        for b in bs {
+            if !opts.formulation.calibrates() {
+                problem.set_constant(b.key, true)?;
+                continue;
+            }
+            if seg == 0 {
+                add_prior(problem, spec, b, &opts.override_calibration)?;
+            } else if let Some(w) = spec.random_walk {
+                let prev = segs[seg - 1]
+                    .iter()
+                    .find(|p| p.names == b.names)
+                    .map(|p| p.key)
+                    .ok_or(CalibrationError::SegmentsDiffer)?;
+                let sigma = w.sigma * w.segment.sqrt();
+                b.space
+                    .add_walk(problem, (prev, b.key), b.names.len(), sigma)?;
+            }
+        }
+    }
+    Ok(())
 }
 
 fn add_prior(
@@ -393,194 +344,100 @@ fn add_prior(
     b: &Block,
     o: &BTreeMap<String, f64>,
 ) -> Result<(), SlamError> {
+    let model = spec.kind.model();
     let sigmas: Vec<f64> = b
         .names
         .iter()
-        .map(|n| prior_sigma(n, value(spec, n, o)))
+        .map(|n| model.prior_sigma(n, value(spec, n, o)))
         .collect();
     let noise = NoiseModel::from_sigmas(&sigmas)?;
-    match (spec.kind, b.names.len()) {
-        (SensorKind::ScanOdometry, _) => prior_at_current::<Se2>(problem, b.key, noise),
-        (_, 1) => prior_at_current::<SVector<f64, 1>>(problem, b.key, noise),
-        (_, 2) => prior_at_current::<SVector<f64, 2>>(problem, b.key, noise),
-        _ => prior_at_current::<SVector<f64, 3>>(problem, b.key, noise),
-    }
-}
-
-/// A prior on `key` at its current value.
-fn prior_at_current<M: sextant_manifolds::Manifold<Scalar = f64>>(
-    problem: &mut Problem,
-    key: Key,
-    noise: NoiseModel,
-) -> Result<(), SlamError> {
-    let at = problem.values().get::<M>(key)?.clone();
-    problem.add_factor(Prior::new(key, at), noise)?;
-    Ok(())
-}
-
-fn add_walk(
-    problem: &mut Problem,
-    from: Key,
-    to: Key,
-    dim: usize,
-    kind: SensorKind,
-    sigma: f64,
-) -> Result<(), SlamError> {
-    match (kind, dim) {
-        (SensorKind::ScanOdometry, _) => {
-            let between = sextant_factors::Between::<Se2, sextant_factors::LogChart>::new(
-                from,
-                to,
-                Se2::identity(),
-            );
-            problem.add_factor(between, NoiseModel::isotropic(3, sigma)?)?;
-        }
-        (_, 1) => {
-            let (f, n) = random_walk::<1>(from, to, sigma)?;
-            problem.add_factor(f, n)?;
-        }
-        (_, 2) => {
-            let (f, n) = random_walk::<2>(from, to, sigma)?;
-            problem.add_factor(f, n)?;
-        }
-        _ => {
-            let (f, n) = random_walk::<3>(from, to, sigma)?;
-            problem.add_factor(f, n)?;
-        }
-    }
-    Ok(())
+    b.space.add_prior(problem, b.key, b.names.len(), noise)
 }
 
 /// The factor of row `row` of sensor `si`.
-fn row_factor(
-    data: &Dataset,
-    si: usize,
-    row: &Row,
-    layout: &Layout,
-) -> Result<Box<dyn Factor>, SlamError> {
+fn row_factor(data: &Dataset, si: usize, row: &Row, layout: &Layout) -> Box<dyn Factor> {
     let h = &data.header;
-    let spec = &h.sensors[si];
     let t = row.poses[0] as f64 * h.dt;
-    let calib = layout.keys(owner(data, si), t);
-    let v = &row.values;
-    let x = |i: usize| pose_key(row.poses[i]);
-    Ok(match spec.kind {
-        SensorKind::WheelEncoders => {
-            let next = pose_key(row.poses[0] + 1);
-            Box::new(AutoDiff::new(
-                [x(0), next, calib[0]],
-                WheelOdometry::new(v[0], v[1]),
-            ))
-        }
-        SensorKind::ScanOdometry => Box::new(AutoDiff::new(
-            [x(0), x(1), calib[0]],
-            ScanOdometry::<Se2>::new(Se2::new(v[0], v[1], v[2])),
-        )),
-        SensorKind::AbsolutePosition if h.three_d => Box::new(AutoDiff::new(
-            [x(0), calib[0]],
-            AbsolutePosition::<Se3>::new(Vector3::new(v[0], v[1], v[2])),
-        )),
-        SensorKind::AbsolutePosition => Box::new(AutoDiff::new(
-            [x(0), calib[0]],
-            AbsolutePosition::<Se2>::new(Vector2::new(v[0], v[1])),
-        )),
-        SensorKind::Gyroscope => {
-            let next = pose_key(row.poses[0] + 1);
-            Box::new(AutoDiff::new(
-                [x(0), next, calib[0], calib[1]],
-                Gyroscope::new(Vector3::new(v[0], v[1], v[2]), h.dt),
-            ))
-        }
-        SensorKind::Accelerometer => {
-            let i = row.poses[0];
-            Box::new(AutoDiff::new(
-                [pose_key(i - 1), pose_key(i), pose_key(i + 1), calib[0]],
-                Accelerometer::new(Vector3::new(v[0], v[1], v[2]), h.dt),
-            ))
-        }
-        SensorKind::Odometer => {
-            let next = pose_key(row.poses[0] + 1);
-            Box::new(AutoDiff::new(
-                [x(0), next, calib[0]],
-                Odometer::<Se2>::new(Vector2::new(v[0], 0.0), v[1], h.dt),
-            ))
-        }
-        SensorKind::LandmarkRangeBearing => Box::new(AutoDiff::new(
-            [x(0)],
-            LandmarkRangeBearing::new(Vector2::new(v[0], v[1]), v[2], v[3]),
-        )),
-    })
+    let calibration = layout.keys(owner(data, si), t);
+    let ctx = RowContext {
+        three_d: h.three_d,
+        dt: h.dt,
+        calibration: &calibration,
+    };
+    h.sensors[si].kind.model().factor(row, &ctx)
 }
 
-/// Checks that rows reference poses their models can use.
-fn check_rows(data: &Dataset) -> Result<(), SlamError> {
+/// Checks that every sensor suits the data set's dimension and that rows reference poses
+/// their models can use.
+fn check_rows(data: &Dataset) -> Result<(), CalibrationError> {
     let h = &data.header;
     for (spec, rows) in h.sensors.iter().zip(&data.streams) {
-        if spec.kind == SensorKind::ScanOdometry && h.three_d {
-            return Err(SlamError::Graph {
-                message: format!(
-                    "sensor {}: scan odometry is 2D only in this format",
-                    spec.name
-                ),
+        let model = spec.kind.model();
+        if let Some(reason) = model.unsupported(h.three_d) {
+            return Err(CalibrationError::Unsupported {
+                sensor: spec.name.clone(),
+                reason,
             });
         }
-        if matches!(spec.kind, SensorKind::Gyroscope | SensorKind::Accelerometer) && !h.three_d {
-            return Err(SlamError::Graph {
-                message: format!("sensor {}: {:?} needs a 3D data set", spec.name, spec.kind),
+        if let Some(r) = rows.iter().find(|r| !model.accepts(&r.poses, h.poses)) {
+            return Err(CalibrationError::BadRow {
+                sensor: spec.name.clone(),
+                line: r.line,
+                poses: r.poses.clone(),
+                kind: model.label(),
             });
-        }
-        if matches!(
-            spec.kind,
-            SensorKind::Odometer | SensorKind::LandmarkRangeBearing
-        ) && h.three_d
-        {
-            return Err(SlamError::Graph {
-                message: format!(
-                    "sensor {}: {:?} is 2D only in this format",
-                    spec.name, spec.kind
-                ),
-            });
-        }
-        for r in rows {
-            let bad = match spec.kind {
-                SensorKind::WheelEncoders | SensorKind::Gyroscope | SensorKind::Odometer => {
-                    r.poses[0] + 1 >= h.poses
-                }
-                SensorKind::Accelerometer => r.poses[0] == 0 || r.poses[0] + 1 >= h.poses,
-                SensorKind::ScanOdometry => r.poses[0] == r.poses[1],
-                SensorKind::AbsolutePosition | SensorKind::LandmarkRangeBearing => false,
-            };
-            if bad {
-                return Err(SlamError::Graph {
-                    message: format!(
-                        "{}.csv:{}: pose index {:?} cannot be used by a {:?} row",
-                        spec.name, r.line, r.poses, spec.kind
-                    ),
-                });
-            }
         }
     }
     Ok(())
 }
 
-/// Dead reckoning with the initial calibration: the wheels in 2D (the first pose at the
-/// origin), or the odometer when there are no wheel encoders; the gyroscope for rotations and
-/// the absolute positions, interpolated, for positions in 3D.
+/// The first sensor with its own calibration whose model plays `role`, trying the registry's
+/// kinds in order (then any unregistered kind, in the header's order).
+fn find_role(data: &Dataset, role: Role) -> Option<usize> {
+    let sensors = &data.header.sensors;
+    let own = |s: &SensorSpec| s.calibration_of.is_none();
+    models::BUILT_IN
+        .iter()
+        .filter(|k| k.model().role() == Some(role))
+        .find_map(|k| sensors.iter().position(|s| s.kind == *k && own(s)))
+        .or_else(|| {
+            sensors
+                .iter()
+                .position(|s| s.kind.model().role() == Some(role) && own(s))
+        })
+}
+
+/// Each row's dead-reckoning contribution from sensor `si` under the initial calibration,
+/// by the row's first pose index.
+fn reckon(
+    data: &Dataset,
+    si: usize,
+    o: &BTreeMap<String, f64>,
+) -> impl Iterator<Item = (usize, Option<Vector3<f64>>)> {
+    let h = &data.header;
+    let spec = &h.sensors[si];
+    let model = spec.kind.model();
+    let calibration = values(spec, model.parameters(h.three_d), o);
+    data.streams[si].iter().map(move |r| {
+        (
+            r.poses[0],
+            model.dead_reckoning(&r.values, &calibration, h.dt),
+        )
+    })
+}
+
+/// Dead reckoning with the initial calibration: the planar motion sensor in 2D (the first
+/// pose at the origin; wheel encoders before an odometer), the turn-rate sensor for
+/// rotations and the position fixes, interpolated, for positions in 3D.
 fn initial_poses(data: &Dataset, opts: &CalibrateOptions) -> Result<Vec<Se3>, SlamError> {
     let h = &data.header;
     let o = &opts.override_calibration;
-    let find = |kind: SensorKind| {
-        h.sensors
-            .iter()
-            .position(|s| s.kind == kind && s.calibration_of.is_none())
-    };
     if !h.three_d {
-        let steps = planar_steps(
-            data,
-            o,
-            find(SensorKind::WheelEncoders),
-            find(SensorKind::Odometer),
-        )?;
+        let m = find_role(data, Role::PlanarMotion).ok_or(CalibrationError::NoPlanarMotion)?;
+        let mut steps = vec![None; h.poses - 1];
+        for (i, step) in reckon(data, m, o) {
+            steps[i] = step;
+        }
         let mut x = vec![Se2::identity()];
         for s in steps {
             let last = x[x.len() - 1];
@@ -588,31 +445,19 @@ fn initial_poses(data: &Dataset, opts: &CalibrateOptions) -> Result<Vec<Se3>, Sl
         }
         return Ok(x.iter().map(se2_to_se3).collect());
     }
-    let g = find(SensorKind::Gyroscope).ok_or_else(|| SlamError::Graph {
-        message: "a 3D data set needs a gyroscope for the initial guess".into(),
-    })?;
-    let spec = &h.sensors[g];
-    let params = spec.kind.parameters(true);
-    let bias = vector::<3>(spec, &params[..3], o);
-    let scale = 1.0 + value(spec, params[3], o);
+    let g = find_role(data, Role::TurnRate).ok_or(CalibrationError::NoTurnRate)?;
     let mut rot = vec![So3::identity(); h.poses];
     let mut rates = vec![Vector3::zeros(); h.poses - 1];
-    for r in &data.streams[g] {
-        rates[r.poses[0]] = (Vector3::new(r.values[0], r.values[1], r.values[2]) - bias) * scale;
+    for (i, rate) in reckon(data, g, o) {
+        rates[i] = rate.unwrap_or_else(Vector3::zeros);
     }
     for i in 1..h.poses {
         rot[i] = rot[i - 1].compose(&So3::exp(&(rates[i - 1] * h.dt)));
     }
     let mut fixes: Vec<(usize, Vector3<f64>)> = Vec::new();
-    if let Some(a) = find(SensorKind::AbsolutePosition) {
-        fixes = data.streams[a]
-            .iter()
-            .map(|r| {
-                (
-                    r.poses[0],
-                    Vector3::new(r.values[0], r.values[1], r.values[2]),
-                )
-            })
+    if let Some(a) = find_role(data, Role::Position) {
+        fixes = reckon(data, a, o)
+            .filter_map(|(i, p)| Some((i, p?)))
             .collect();
         fixes.sort_by_key(|f| f.0);
     }
@@ -630,43 +475,6 @@ fn initial_poses(data: &Dataset, opts: &CalibrateOptions) -> Result<Vec<Se3>, Sl
     Ok((0..h.poses)
         .map(|i| Se3::from_parts(rot[i], position(i)))
         .collect())
-}
-
-/// The twist of each step from pose i to i + 1 under the initial calibration, from the wheel
-/// encoders `wheels` or else the odometer `odometer` (sensor indices); `None` for a step
-/// neither covers.
-fn planar_steps(
-    data: &Dataset,
-    o: &BTreeMap<String, f64>,
-    wheels: Option<usize>,
-    odometer: Option<usize>,
-) -> Result<Vec<Option<Vector3<f64>>>, SlamError> {
-    let h = &data.header;
-    let mut steps = vec![None; h.poses - 1];
-    if let Some(w) = wheels {
-        let spec = &h.sensors[w];
-        let k = vector::<3>(spec, spec.kind.parameters(false), o);
-        for r in &data.streams[w] {
-            steps[r.poses[0]] = Some(wheel_twist(&k, r.values[0], r.values[1]));
-        }
-    } else if let Some(m) = odometer {
-        let spec = &h.sensors[m];
-        // The twist Odometer<Se2> integrates: (s v Δτ, 0, (ω − b) Δτ).
-        let c = vector::<2>(spec, spec.kind.parameters(false), o);
-        for r in &data.streams[m] {
-            steps[r.poses[0]] = Some(Vector3::new(
-                c[0] * r.values[0] * h.dt,
-                0.0,
-                (r.values[1] - c[1]) * h.dt,
-            ));
-        }
-    } else {
-        return Err(SlamError::Graph {
-            message: "a 2D data set needs wheel encoders or an odometer for the initial guess"
-                .into(),
-        });
-    }
-    Ok(steps)
 }
 
 /// A built problem and what is needed to report on it.
@@ -716,6 +524,8 @@ pub fn calibrate(data: &Dataset, opts: &CalibrateOptions) -> Result<Calibrated, 
             },
             ..opts.clone()
         };
+        // Both builds allocate the calibration keys first and in the same order, so the
+        // first stage's keys name the same variables in the second.
         let mut first = build(data, &first_opts, false)?;
         let summary = lm.optimize(&mut first.problem)?;
         iterations = summary.iterations;
@@ -732,9 +542,14 @@ pub fn calibrate(data: &Dataset, opts: &CalibrateOptions) -> Result<Calibrated, 
     report(data, opts, &built, summary)
 }
 
-fn build(data: &Dataset, opts: &CalibrateOptions, with_loops: bool) -> Result<Built, SlamError> {
+/// Adds the poses at their dead-reckoned initial values, holding the first one unless a
+/// sensor fixes the world frame.
+fn add_poses(
+    problem: &mut Problem,
+    data: &Dataset,
+    opts: &CalibrateOptions,
+) -> Result<(), SlamError> {
     let h = &data.header;
-    let mut problem = Problem::new();
     let initial = initial_poses(data, opts)?;
     for (i, p) in initial.iter().enumerate() {
         if h.three_d {
@@ -745,115 +560,167 @@ fn build(data: &Dataset, opts: &CalibrateOptions, with_loops: bool) -> Result<Bu
             problem.add_variable(pose_key(i), Se2::new(t.x, t.y, yaw));
         }
     }
-    let anchored = h
-        .sensors
-        .iter()
-        .any(|s| s.kind == SensorKind::AbsolutePosition);
-    if !anchored {
+    if !h.sensors.iter().any(|s| s.kind.model().anchors()) {
         problem.set_constant(pose_key(0), true)?;
     }
+    Ok(())
+}
+
+fn build(data: &Dataset, opts: &CalibrateOptions, with_loops: bool) -> Result<Built, SlamError> {
+    let mut problem = Problem::new();
+    add_poses(&mut problem, data, opts)?;
     let layout = add_calibration(data, &mut problem, opts)?;
-    let mut covs = Vec::new();
-    let mut loop_ids: Vec<(usize, FactorId, Option<Key>)> = Vec::new();
-    for (si, (spec, rows)) in h.sensors.iter().zip(&data.streams).enumerate() {
-        let nominal = NoiseModel::from_sigmas(&spec.sigma)?;
-        let minimum = NoiseModel::from_sigmas(&spec.min_sigma)?;
-        let is_loop = spec.calibration_of.is_some();
-        if is_loop && !with_loops {
-            continue;
-        }
-        let treatment = if is_loop {
-            opts.loops
-        } else {
-            LoopTreatment::AsFormulation
-        };
-        let shared = Key::new('c', si as u64);
-        let per_sensor =
-            opts.formulation.estimates_covariances() && treatment == LoopTreatment::AsFormulation;
-        if per_sensor && !rows.is_empty() {
-            // Start at the nominal covariance, c = (σ/σ_min)² = exp(v²), which the first
-            // stage's solution was weighted with, rather than at Σ_min.
-            let start = DVector::from_iterator(
-                spec.sigma.len(),
-                spec.sigma.iter().zip(&spec.min_sigma).map(|(s, m)| {
-                    (2.0 * (s / m).ln())
-                        .max(0.0)
-                        .sqrt()
-                        .max(sextant_robust::covariance::INITIAL_V)
-                }),
-            );
-            if opts.full_covariance {
-                let mut full = sextant_robust::full_covariance_variable(start.len());
-                full.rows_mut(0, start.len()).copy_from(&start);
-                problem.add_variable(shared, full);
-            } else {
-                problem.add_variable(shared, start);
-            }
-            covs.push((si, shared, minimum.clone()));
-        }
-        for (ri, row) in rows.iter().enumerate() {
-            let f = row_factor(data, si, row, &layout)?;
-            match treatment {
-                LoopTreatment::AsFormulation if per_sensor && opts.full_covariance => {
-                    let d = sextant_robust::FullDce::new(f, minimum.clone(), shared)?;
-                    let unit = d.unit_noise();
-                    problem.add_entry(Box::new(d), unit, None)?
-                }
-                LoopTreatment::AsFormulation if per_sensor => {
-                    let d = Dce::new(f, minimum.clone(), shared)?;
-                    let unit = d.unit_noise();
-                    problem.add_entry(Box::new(d), unit, None)?
-                }
-                LoopTreatment::AsFormulation => problem.add_entry(f, nominal.clone(), None)?,
-                LoopTreatment::CovariancePerLoop => {
-                    let key = Key::new('d', ri as u64);
-                    problem.add_variable(key, covariance_variable(spec.sigma.len()));
-                    let d = Dce::new(f, minimum.clone(), key)?;
-                    let unit = d.unit_noise();
-                    let id = problem.add_entry(Box::new(d), unit, None)?;
-                    loop_ids.push((ri, id, Some(key)));
-                    id
-                }
-                LoopTreatment::Switchable => {
-                    let key = Key::new('s', ri as u64);
-                    let function = SwitchFunction::Linear;
-                    problem.add_variable(key, function.variable(1.0));
-                    let (prior, n) = function.prior(key, 1.0, 1.0)?;
-                    problem.add_factor(prior, n)?;
-                    let id = problem.add_entry(
-                        Box::new(Switchable::new(f, key, function)),
-                        nominal.clone(),
-                        None,
-                    )?;
-                    loop_ids.push((ri, id, Some(key)));
-                    id
-                }
-                LoopTreatment::Dcs => {
-                    let id =
-                        problem.add_entry(f, nominal.clone(), Some(Arc::new(Dcs { phi: 1.0 })))?;
-                    loop_ids.push((ri, id, None));
-                    id
-                }
-            };
-        }
-    }
-    Ok(Built {
+    let mut built = Built {
         problem,
         layout,
-        covs,
-        loop_ids,
-    })
+        covs: Vec::new(),
+        loop_ids: Vec::new(),
+    };
+    for si in 0..data.header.sensors.len() {
+        if data.header.sensors[si].calibration_of.is_none() || with_loops {
+            add_sensor(data, opts, si, &mut built)?;
+        }
+    }
+    Ok(built)
 }
+
+/// Adds the rows of sensor `si`, with its covariance variable when the formulation estimates
+/// one per sensor.
+fn add_sensor(
+    data: &Dataset,
+    opts: &CalibrateOptions,
+    si: usize,
+    built: &mut Built,
+) -> Result<(), SlamError> {
+    let (spec, rows) = (&data.header.sensors[si], &data.streams[si]);
+    let nominal = NoiseModel::from_sigmas(&spec.sigma)?;
+    let minimum = NoiseModel::from_sigmas(&spec.min_sigma)?;
+    let treatment = if spec.calibration_of.is_some() {
+        opts.loops
+    } else {
+        LoopTreatment::AsFormulation
+    };
+    let per_sensor =
+        opts.formulation.estimates_covariances() && treatment == LoopTreatment::AsFormulation;
+    let shared = if per_sensor && !rows.is_empty() {
+        let key = add_covariance(&mut built.problem, spec, opts.full_covariance);
+        built.covs.push((si, key, minimum.clone()));
+        Some(key)
+    } else {
+        None
+    };
+    let attachment = Attachment {
+        treatment,
+        shared,
+        full_covariance: opts.full_covariance,
+        nominal: &nominal,
+        minimum: &minimum,
+        dim: spec.sigma.len(),
+    };
+    for (ri, row) in rows.iter().enumerate() {
+        let f = row_factor(data, si, row, &built.layout);
+        if let Some((id, key)) = attach(&mut built.problem, f, &attachment)? {
+            built.loop_ids.push((ri, id, key));
+        }
+    }
+    Ok(())
+}
+
+/// Adds a sensor's covariance variable, started at the nominal covariance,
+/// c = (σ/σ_min)² = exp(v²), which the first stage's solution was weighted with, rather than
+/// at Σ_min.
+fn add_covariance(problem: &mut Problem, spec: &SensorSpec, full: bool) -> Key {
+    let key = problem.allocate_keys(1).key(0);
+    let start = DVector::from_iterator(
+        spec.sigma.len(),
+        spec.sigma.iter().zip(&spec.min_sigma).map(|(s, m)| {
+            (2.0 * (s / m).ln())
+                .max(0.0)
+                .sqrt()
+                .max(sextant_robust::covariance::INITIAL_V)
+        }),
+    );
+    if full {
+        let mut variable = sextant_robust::full_covariance_variable(start.len());
+        variable.rows_mut(0, start.len()).copy_from(&start);
+        problem.add_variable(key, variable);
+    } else {
+        problem.add_variable(key, start);
+    }
+    key
+}
+
+/// How the rows of one sensor enter the problem.
+struct Attachment<'a> {
+    treatment: LoopTreatment,
+    /// The sensor's covariance variable, when it has one.
+    shared: Option<Key>,
+    full_covariance: bool,
+    nominal: &'a NoiseModel,
+    minimum: &'a NoiseModel,
+    /// The residual's dimension.
+    dim: usize,
+}
+
+/// Adds the factor `f` as `how` says: weighted by the nominal σ, under the sensor's
+/// covariance variable, or under a robust loop treatment; for the latter, the factor's id and
+/// its auxiliary variable (if any) to read the verdict back.
+fn attach(
+    problem: &mut Problem,
+    f: Box<dyn Factor>,
+    how: &Attachment<'_>,
+) -> Result<Option<(FactorId, Option<Key>)>, SlamError> {
+    let tracked = match (how.treatment, how.shared) {
+        (LoopTreatment::AsFormulation, Some(shared)) if how.full_covariance => {
+            let d = sextant_robust::FullDce::new(f, how.minimum.clone(), shared)?;
+            let unit = d.unit_noise();
+            problem.add_entry(Box::new(d), unit, None)?;
+            None
+        }
+        (LoopTreatment::AsFormulation, Some(shared)) => {
+            let d = Dce::new(f, how.minimum.clone(), shared)?;
+            let unit = d.unit_noise();
+            problem.add_entry(Box::new(d), unit, None)?;
+            None
+        }
+        (LoopTreatment::AsFormulation, None) => {
+            problem.add_entry(f, how.nominal.clone(), None)?;
+            None
+        }
+        (LoopTreatment::CovariancePerLoop, _) => {
+            let key = problem.allocate_keys(1).key(0);
+            problem.add_variable(key, covariance_variable(how.dim));
+            let d = Dce::new(f, how.minimum.clone(), key)?;
+            let unit = d.unit_noise();
+            let id = problem.add_entry(Box::new(d), unit, None)?;
+            Some((id, Some(key)))
+        }
+        (LoopTreatment::Switchable, _) => {
+            let key = problem.allocate_keys(1).key(0);
+            let function = SwitchFunction::Linear;
+            problem.add_variable(key, function.variable(1.0));
+            let (prior, n) = function.prior(key, 1.0, 1.0)?;
+            problem.add_factor(prior, n)?;
+            let switchable = Box::new(Switchable::new(f, key, function));
+            let id = problem.add_entry(switchable, how.nominal.clone(), None)?;
+            Some((id, Some(key)))
+        }
+        (LoopTreatment::Dcs, _) => {
+            let dcs = Some(Arc::new(Dcs { phi: 1.0 }) as _);
+            let id = problem.add_entry(f, how.nominal.clone(), dcs)?;
+            Some((id, None))
+        }
+    };
+    Ok(tracked)
+}
+
 fn report(
     data: &Dataset,
     opts: &CalibrateOptions,
     built: &Built,
     summary: Summary,
 ) -> Result<Calibrated, SlamError> {
-    let (problem, layout, covs, loop_ids) =
-        (&built.problem, &built.layout, &built.covs, &built.loop_ids);
-    let h = &data.header;
-    let values = problem.values();
+    let problem = &built.problem;
     let (mut marginals, marginals_error) = if opts.formulation.calibrates() {
         match Marginals::new(problem) {
             Ok(m) => (Some(m), None),
@@ -862,92 +729,11 @@ fn report(
     } else {
         (None, None)
     };
-    let mut parameters = Vec::new();
-    for segs in &layout.blocks {
-        for bs in segs {
-            for b in bs {
-                let spec = &h.sensors[b.sensor];
-                let var = values.get_dyn(b.key)?;
-                let est = coordinates(b.key, var)?;
-                let cov = marginals.as_mut().and_then(|m| m.covariance(b.key).ok());
-                for (i, name) in b.names.iter().enumerate() {
-                    let std = cov.as_ref().map(|c| c[(i, i)].max(0.0).sqrt());
-                    // The extrinsic's tangent is in its own frame, close enough to (x, y, θ)
-                    // for a standard deviation.
-                    let prior_std =
-                        prior_sigma(name, value(spec, name, &opts.override_calibration));
-                    parameters.push(ParameterEstimate {
-                        name: name.clone(),
-                        sensor: spec.name.clone(),
-                        t: b.t,
-                        estimate: est[i],
-                        std,
-                        prior_std,
-                        observed: std.is_some_and(|s| s < 0.5 * prior_std),
-                    });
-                }
-            }
-        }
-    }
-    let covariances = covs
-        .iter()
-        .map(|(si, key, minimum)| {
-            let v = values.get::<DVector<f64>>(*key)?;
-            let c = if opts.full_covariance {
-                covariance::full_covariance(v.as_slice(), minimum)
-            } else {
-                covariance::covariance(v.as_slice(), minimum)
-            };
-            Ok(CovarianceEstimate {
-                sensor: h.sensors[*si].name.clone(),
-                sigma: (0..c.nrows()).map(|i| c[(i, i)].sqrt()).collect(),
-                min_sigma: h.sensors[*si].min_sigma.clone(),
-            })
-        })
-        .collect::<Result<Vec<_>, SlamError>>()?;
-    let poses: Vec<(u64, Se3)> = (0..h.poses)
-        .map(|i| {
-            let v = values.get_dyn(pose_key(i))?;
-            Ok((
-                i as u64,
-                match sextant_core::downcast::<Se2>(pose_key(i), v) {
-                    Ok(p) => se2_to_se3(p),
-                    Err(_) => *sextant_core::downcast::<Se3>(pose_key(i), v)?,
-                },
-            ))
-        })
-        .collect::<Result<_, SlamError>>()?;
-    let (ate_rmse, rpe_rmse) = match &data.ground_truth {
-        Some(gt) => {
-            let truth: Vec<Se3> = gt
-                .iter()
-                .map(|t| truth_pose(&t.values))
-                .collect::<Result<_, _>>()?;
-            let est: Vec<Se3> = gt.iter().map(|t| poses[t.pose].1).collect();
-            let align = if h.three_d {
-                Alignment::Se3
-            } else {
-                Alignment::Se2
-            };
-            let e = evaluate(&est, &truth, align)?;
-            (Some(e.ate.rmse), Some(e.rpe_translation.rmse))
-        }
-        None => (None, None),
-    };
-    let norms: BTreeMap<FactorId, f64> = problem.squared_norms()?.into_iter().collect();
-    let mut rejected_loops = Vec::new();
-    for &(ri, id, key) in loop_ids {
-        let scale = match (opts.loops, key) {
-            (LoopTreatment::Switchable, Some(k)) => values.get::<nalgebra::Vector1<f64>>(k)?.x,
-            (LoopTreatment::CovariancePerLoop, Some(k)) => {
-                covariance::scale(values.get::<DVector<f64>>(k)?.as_slice())
-            }
-            _ => Dcs { phi: 1.0 }.scale(norms.get(&id).copied().unwrap_or(0.0)),
-        };
-        if scale < 0.5 {
-            rejected_loops.push(ri);
-        }
-    }
+    let parameters = parameter_estimates(data, opts, built, marginals.as_mut())?;
+    let covariances = covariance_estimates(data, opts, built)?;
+    let poses = solved_poses(data, problem)?;
+    let (ate_rmse, rpe_rmse) = accuracy(data, &poses)?;
+    let rejected_loops = rejected_loops(opts, built)?;
     Ok(Calibrated {
         formulation: opts.formulation,
         parameters,
@@ -961,35 +747,129 @@ fn report(
     })
 }
 
+/// Every calibration parameter's estimate, with its marginal σ when there are marginals.
+fn parameter_estimates(
+    data: &Dataset,
+    opts: &CalibrateOptions,
+    built: &Built,
+    mut marginals: Option<&mut Marginals>,
+) -> Result<Vec<ParameterEstimate>, SlamError> {
+    let values = built.problem.values();
+    let mut parameters = Vec::new();
+    for b in built.layout.blocks.iter().flatten().flatten() {
+        let spec = &data.header.sensors[b.sensor];
+        let model = spec.kind.model();
+        let est = b.space.coordinates(b.key, values.get_dyn(b.key)?)?;
+        let cov = marginals.as_mut().and_then(|m| m.covariance(b.key).ok());
+        for (i, name) in b.names.iter().enumerate() {
+            let std = cov.as_ref().map(|c| c[(i, i)].max(0.0).sqrt());
+            // The extrinsic's tangent is in its own frame, close enough to (x, y, θ) for a
+            // standard deviation.
+            let prior_std = model.prior_sigma(name, value(spec, name, &opts.override_calibration));
+            parameters.push(ParameterEstimate {
+                name: name.clone(),
+                sensor: spec.name.clone(),
+                t: b.t,
+                estimate: est[i],
+                std,
+                prior_std,
+                observed: std.is_some_and(|s| s < 0.5 * prior_std),
+            });
+        }
+    }
+    Ok(parameters)
+}
+
+/// The estimated covariance of every sensor that has a covariance variable.
+fn covariance_estimates(
+    data: &Dataset,
+    opts: &CalibrateOptions,
+    built: &Built,
+) -> Result<Vec<CovarianceEstimate>, SlamError> {
+    let values = built.problem.values();
+    built
+        .covs
+        .iter()
+        .map(|(si, key, minimum)| {
+            let v = values.get::<DVector<f64>>(*key)?;
+            let c = if opts.full_covariance {
+                covariance::full_covariance(v.as_slice(), minimum)
+            } else {
+                covariance::covariance(v.as_slice(), minimum)
+            };
+            Ok(CovarianceEstimate {
+                sensor: data.header.sensors[*si].name.clone(),
+                sigma: (0..c.nrows()).map(|i| c[(i, i)].sqrt()).collect(),
+                min_sigma: data.header.sensors[*si].min_sigma.clone(),
+            })
+        })
+        .collect()
+}
+
+/// The solved poses, by index, in space.
+fn solved_poses(data: &Dataset, problem: &Problem) -> Result<Vec<(u64, Se3)>, SlamError> {
+    let values = problem.values();
+    (0..data.header.poses)
+        .map(|i| {
+            let v = values.get_dyn(pose_key(i))?;
+            Ok((
+                i as u64,
+                match sextant_core::downcast::<Se2>(pose_key(i), v) {
+                    Ok(p) => se2_to_se3(p),
+                    Err(_) => *sextant_core::downcast::<Se3>(pose_key(i), v)?,
+                },
+            ))
+        })
+        .collect()
+}
+
+/// The translational ATE and RPE RMSE [m] against the ground truth, when there is one.
+fn accuracy(data: &Dataset, poses: &[(u64, Se3)]) -> Result<(Option<f64>, Option<f64>), SlamError> {
+    let Some(gt) = &data.ground_truth else {
+        return Ok((None, None));
+    };
+    let truth: Vec<Se3> = gt
+        .iter()
+        .map(|t| truth_pose(&t.values))
+        .collect::<Result<_, _>>()?;
+    let est: Vec<Se3> = gt.iter().map(|t| poses[t.pose].1).collect();
+    let align = if data.header.three_d {
+        Alignment::Se3
+    } else {
+        Alignment::Se2
+    };
+    let e = evaluate(&est, &truth, align)?;
+    Ok((Some(e.ate.rmse), Some(e.rpe_translation.rmse)))
+}
+
+/// The loop-closure rows judged false (scale < 0.5) under a robust loop treatment.
+fn rejected_loops(opts: &CalibrateOptions, built: &Built) -> Result<Vec<usize>, SlamError> {
+    let (problem, values) = (&built.problem, built.problem.values());
+    let norms: BTreeMap<FactorId, f64> = problem.squared_norms()?.into_iter().collect();
+    let mut rejected = Vec::new();
+    for &(ri, id, key) in &built.loop_ids {
+        let scale = match (opts.loops, key) {
+            (LoopTreatment::Switchable, Some(k)) => values.get::<nalgebra::Vector1<f64>>(k)?.x,
+            (LoopTreatment::CovariancePerLoop, Some(k)) => {
+                covariance::scale(values.get::<DVector<f64>>(k)?.as_slice())
+            }
+            _ => Dcs { phi: 1.0 }.scale(norms.get(&id).copied().unwrap_or(0.0)),
+        };
+        if scale < 0.5 {
+            rejected.push(ri);
+        }
+    }
+    Ok(rejected)
+}
+
 /// A ground-truth row's pose: (x, y, θ) or (x, y, z, qx, qy, qz, qw).
 pub fn truth_pose(v: &[f64]) -> Result<Se3, SlamError> {
     match v {
         [x, y, t] => Ok(se2_to_se3(&Se2::new(*x, *y, *t))),
         [x, y, z, qx, qy, qz, qw] => {
-            Se3::try_from_translation_quaternion([*x, *y, *z], [*qx, *qy, *qz, *qw]).ok_or_else(
-                || SlamError::Graph {
-                    message: format!("ground truth: {v:?} is not a pose (zero quaternion)"),
-                },
-            )
+            Se3::try_from_translation_quaternion([*x, *y, *z], [*qx, *qy, *qz, *qw])
+                .ok_or_else(|| CalibrationError::ZeroQuaternion(v.to_vec()).into())
         }
-        _ => Err(SlamError::Graph {
-            message: format!("ground truth: {} values are no pose", v.len()),
-        }),
+        _ => Err(CalibrationError::TruthLength(v.len()).into()),
     }
-}
-
-/// The coordinates of a calibration variable: (x, y, θ) of an extrinsic, the vector itself
-/// otherwise.
-fn coordinates(key: Key, var: &dyn sextant_core::Variable) -> Result<Vec<f64>, SlamError> {
-    use sextant_core::downcast;
-    if let Ok(e) = downcast::<Se2>(key, var) {
-        return Ok(e.to_xyt().to_vec());
-    }
-    if let Ok(v) = downcast::<SVector<f64, 1>>(key, var) {
-        return Ok(v.as_slice().to_vec());
-    }
-    if let Ok(v) = downcast::<SVector<f64, 2>>(key, var) {
-        return Ok(v.as_slice().to_vec());
-    }
-    Ok(downcast::<SVector<f64, 3>>(key, var)?.as_slice().to_vec())
 }

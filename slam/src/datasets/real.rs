@@ -107,8 +107,8 @@ use std::collections::BTreeMap;
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
-use super::dataset::{Dataset, FORMAT, Header, Row, SensorKind, SensorSpec, TruthRow};
 use crate::SlamError;
+use crate::calib::dataset::{Dataset, FORMAT, Header, Row, SensorKind, SensorSpec, TruthRow};
 use crate::io::{FileError, FileErrorKind};
 
 /// The nominal σ of the OptiOdom wheel residual (forward [m], lateral [m], heading [rad]) per
