@@ -344,13 +344,8 @@ impl OptiodomMetadata {
     }
 }
 
-/// Reads the metadata of the OptiOdom data set in `dir` (the one `*_metadata.csv` there).
-///
-/// # Errors
-/// A [`FileError`] when the directory cannot be listed, holds no or several metadata files, or
-/// the file lacks `ngear`, `encRes`, `Li`, `Di` or `N`, or has a value that is not a positive
-/// number (an integer for `N`).
-pub fn optiodom_metadata(dir: &Path) -> Result<OptiodomMetadata, SlamError> {
+/// The id of the one `<id>_metadata.csv` in `dir`.
+fn metadata_id(dir: &Path) -> Result<String, SlamError> {
     let entries = std::fs::read_dir(dir).map_err(|e| FileError::io(dir, "cannot list", e))?;
     let mut found = Vec::new();
     for e in entries {
@@ -361,21 +356,76 @@ pub fn optiodom_metadata(dir: &Path) -> Result<OptiodomMetadata, SlamError> {
         }
     }
     found.sort();
-    let id = match found.as_slice() {
-        [one] => one.clone(),
-        _ => {
-            return Err(invalid(
-                dir,
-                0,
-                None,
-                format!(
-                    "{} files named `<id>_metadata.csv` ({found:?}): an OptiOdom directory has one",
-                    found.len()
-                ),
-            )
-            .into());
-        }
+    match found.as_slice() {
+        [one] => Ok(one.clone()),
+        _ => Err(invalid(
+            dir,
+            0,
+            None,
+            format!(
+                "{} files named `<id>_metadata.csv` ({found:?}): an OptiOdom directory has one",
+                found.len()
+            ),
+        )
+        .into()),
+    }
+}
+
+/// The `k`-th value of the metadata line `key` (lines by key: their line number and values),
+/// which must be a positive number.
+fn metadata_value(
+    path: &Path,
+    values: &BTreeMap<&str, (usize, Vec<&str>)>,
+    key: &str,
+    k: usize,
+) -> Result<f64, FileError> {
+    let (line, fields) = values
+        .get(key)
+        .ok_or_else(|| invalid(path, 0, Some(key), format!("no `{key}` line")))?;
+    let field = if k == 0 {
+        key.to_owned()
+    } else {
+        format!("{key}[{k}]")
     };
+    let text = fields.get(k).ok_or_else(|| {
+        invalid(
+            path,
+            *line,
+            Some(&field),
+            format!(
+                "`{key}` has {} values, at least {} are needed",
+                fields.len(),
+                k + 1
+            ),
+        )
+    })?;
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(_) => Err(invalid(
+            path,
+            *line,
+            Some(&field),
+            format!("`{text}` is not positive"),
+        )),
+        Err(_) => Err(FileError::new(
+            &path.display().to_string(),
+            *line,
+            Some(field),
+            FileErrorKind::NotANumber {
+                text: (*text).to_owned(),
+            },
+        )),
+    }
+}
+
+/// Reads the metadata of the OptiOdom data set in `dir` (the one `*_metadata.csv` there).
+///
+/// # Errors
+/// A [`FileError`] when the directory cannot be listed, holds no or several metadata files, or
+/// the file lacks `ngear`, `encRes`, `Li`, `Di` or `N`, or has a value that is not a positive
+/// number (an integer for `N`).
+pub fn optiodom_metadata(dir: &Path) -> Result<OptiodomMetadata, SlamError> {
+    let id = metadata_id(dir)?;
     let path = dir.join(format!("{id}_metadata.csv"));
     let text = read_text(&path)?;
     // Lines are `key,value[,value],` with a varying number of fields, so they are split here
@@ -388,45 +438,7 @@ pub fn optiodom_metadata(dir: &Path) -> Result<OptiodomMetadata, SlamError> {
             values.insert(key, (i + 1, rest));
         }
     }
-    let get = |key: &str, k: usize| -> Result<f64, FileError> {
-        let (line, fields) = values
-            .get(key)
-            .ok_or_else(|| invalid(&path, 0, Some(key), format!("no `{key}` line")))?;
-        let field = if k == 0 {
-            key.to_owned()
-        } else {
-            format!("{key}[{k}]")
-        };
-        let text = fields.get(k).ok_or_else(|| {
-            invalid(
-                &path,
-                *line,
-                Some(&field),
-                format!(
-                    "`{key}` has {} values, at least {} are needed",
-                    fields.len(),
-                    k + 1
-                ),
-            )
-        })?;
-        match text.parse::<f64>() {
-            Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-            Ok(_) => Err(invalid(
-                &path,
-                *line,
-                Some(&field),
-                format!("`{text}` is not positive"),
-            )),
-            Err(_) => Err(FileError::new(
-                &path.display().to_string(),
-                *line,
-                Some(field),
-                FileErrorKind::NotANumber {
-                    text: (*text).to_owned(),
-                },
-            )),
-        }
-    };
+    let get = |key: &str, k: usize| metadata_value(&path, &values, key, k);
     let left = get("Di", 0)?;
     // One diameter stands for both wheels.
     let right = if values.get("Di").is_some_and(|(_, f)| f.len() > 1) {
@@ -455,23 +467,27 @@ pub fn optiodom_metadata(dir: &Path) -> Result<OptiodomMetadata, SlamError> {
     })
 }
 
-/// Run `run` (1-based) of the OptiOdom data set in `dir` as a data set with poses every `dt`
-/// seconds, a multiple of the native 0.05 s: wheel encoders and the ground truth (see the
-/// [module docs](self) for the conversion).
-///
-/// # Errors
-/// [`sextant_core::Error::InvalidOption`] for a run that the metadata does not list or a `dt`
-/// that is not a positive multiple of the native step; a [`FileError`] naming the file, line
-/// and field for anything wrong in the files, including raw ticks that disagree with the
-/// synchronised file's and time steps that are not uniform.
-pub fn optiodom(dir: &Path, run: usize, dt: f64) -> Result<Dataset, SlamError> {
-    let meta = optiodom_metadata(dir)?;
-    if run == 0 || run > meta.runs {
-        return Err(bad_argument(format!(
-            "run {run}: the metadata lists runs 1 to {}",
-            meta.runs
-        )));
-    }
+/// One OptiOdom sample: the raw file's ticks and the synchronised file's pose.
+struct OdomSample {
+    /// The raw file's line.
+    odo_line: usize,
+    /// The synchronised file's line.
+    sync_line: usize,
+    /// Left and right ticks.
+    ticks: (f64, f64),
+    /// Its time [s].
+    t: f64,
+    /// (x, y, θ).
+    pose: Vec<f64>,
+}
+
+/// Reads run `run`'s synchronised and raw files, checking that they hold the same ticks;
+/// returns the synchronised file's path and the samples.
+fn optiodom_samples(
+    meta: &OptiodomMetadata,
+    dir: &Path,
+    run: usize,
+) -> Result<(PathBuf, Vec<OdomSample>), SlamError> {
     // The synchronised file: t, x, y, θ, then the raw file's right and left ticks.
     let sync_path = meta.run_path(dir, run);
     let sync_names = ["t", "x", "y", "theta", "ticks_right", "ticks_left"];
@@ -507,8 +523,7 @@ pub fn optiodom(dir: &Path, run: usize, dt: f64) -> Result<Dataset, SlamError> {
         )
         .into());
     }
-    let mut ticks = Vec::with_capacity(odo.len());
-    let mut truth = Vec::with_capacity(sync.len());
+    let mut samples = Vec::with_capacity(sync.len());
     for (o, s) in odo.iter().zip(&sync) {
         let left = integer(&odo_path, o, &odo_names, 1)?;
         let right = integer(&odo_path, o, &odo_names, 2)?;
@@ -528,41 +543,74 @@ pub fn optiodom(dir: &Path, run: usize, dt: f64) -> Result<Dataset, SlamError> {
             )
             .into());
         }
-        ticks.push((left as f64, right as f64));
         let t = number(&sync_path, s, &sync_names, 0)?;
         let pose = [1, 2, 3]
             .map(|k| number(&sync_path, s, &sync_names, k))
             .into_iter()
             .collect::<Result<Vec<f64>, _>>()?;
-        truth.push((s.line, t, pose));
+        samples.push(OdomSample {
+            odo_line: o.line,
+            sync_line: s.line,
+            ticks: (left as f64, right as f64),
+            t,
+            pose,
+        });
     }
-    let n = sync.len();
+    Ok((sync_path, samples))
+}
+
+/// The mean time step of `samples` [s], checked to be uniform to 10 %.
+fn uniform_step(sync_path: &Path, samples: &[OdomSample]) -> Result<f64, SlamError> {
+    let n = samples.len();
     if n < 2 {
         return Err(invalid(
-            &sync_path,
+            sync_path,
             0,
             None,
             format!("{n} samples: at least 2 are needed"),
         )
         .into());
     }
-    let native = (truth[n - 1].1 - truth[0].1) / (n - 1) as f64;
-    for w in truth.windows(2) {
-        let step = w[1].1 - w[0].1;
+    let native = (samples[n - 1].t - samples[0].t) / (n - 1) as f64;
+    for w in samples.windows(2) {
+        let step = w[1].t - w[0].t;
         if !(native > 0.0 && (step - native).abs() <= 0.1 * native) {
             return Err(invalid(
-                &sync_path,
-                w[1].0,
+                sync_path,
+                w[1].sync_line,
                 Some("t"),
                 format!(
                     "a step of {step} s after line {}, the mean step is {native} s: the samples \
                      must be uniform",
-                    w[0].0
+                    w[0].sync_line
                 ),
             )
             .into());
         }
     }
+    Ok(native)
+}
+
+/// Run `run` (1-based) of the OptiOdom data set in `dir` as a data set with poses every `dt`
+/// seconds, a multiple of the native 0.05 s: wheel encoders and the ground truth (see the
+/// [module docs](self) for the conversion).
+///
+/// # Errors
+/// [`sextant_core::Error::InvalidOption`] for a run that the metadata does not list or a `dt`
+/// that is not a positive multiple of the native step; a [`FileError`] naming the file, line
+/// and field for anything wrong in the files, including raw ticks that disagree with the
+/// synchronised file's and time steps that are not uniform.
+pub fn optiodom(dir: &Path, run: usize, dt: f64) -> Result<Dataset, SlamError> {
+    let meta = optiodom_metadata(dir)?;
+    if run == 0 || run > meta.runs {
+        return Err(bad_argument(format!(
+            "run {run}: the metadata lists runs 1 to {}",
+            meta.runs
+        )));
+    }
+    let (sync_path, samples) = optiodom_samples(&meta, dir, run)?;
+    let n = samples.len();
+    let native = uniform_step(&sync_path, &samples)?;
     let ratio = dt / native;
     let k = ratio.round();
     if !(dt.is_finite() && k >= 1.0 && (ratio - k).abs() <= 1e-3) {
@@ -576,24 +624,24 @@ pub fn optiodom(dir: &Path, run: usize, dt: f64) -> Result<Dataset, SlamError> {
     let wheels: Vec<Row> = (0..poses - 1)
         .map(|j| {
             // Row i's ticks are the motion from sample i − 1 to sample i.
-            let (l, r) = ticks[j * k + 1..=(j + 1) * k]
+            let (l, r) = samples[j * k + 1..=(j + 1) * k]
                 .iter()
-                .fold((0.0, 0.0), |(a, b), (l, r)| (a + l, b + r));
+                .fold((0.0, 0.0), |(a, b), s| (a + s.ticks.0, b + s.ticks.1));
             Row {
                 poses: vec![j],
                 values: vec![l * per_tick, r * per_tick],
-                line: odo[(j + 1) * k].line,
+                line: samples[(j + 1) * k].odo_line,
             }
         })
         .collect();
-    let t0 = truth[0].1;
+    let t0 = samples[0].t;
     let ground_truth = (0..poses)
         .map(|j| {
-            let (_, t, pose) = &truth[j * k];
+            let s = &samples[j * k];
             TruthRow {
                 pose: j,
-                t: t - t0,
-                values: pose.clone(),
+                t: s.t - t0,
+                values: s.pose.clone(),
             }
         })
         .collect();
@@ -887,24 +935,12 @@ fn read_measurements(path: &Path) -> Result<Vec<Measurement>, FileError> {
     Ok(out)
 }
 
-/// Robot `robot` of the MRCLAM data set in `dataset_dir` as a data set with a pose every `dt`
-/// seconds (0.1 s is a good choice: the commands are at most 0.086 m/s and mostly at most
-/// 0.41 rad/s, so a step moves the robots under 1 cm and turns them up to 0.04 rad, and a
-/// measurement is at most 0.05 s from its pose), over at most `max_seconds`
-/// from the start: an `odometer` sensor, a `landmarks` range-bearing sensor and the ground
-/// truth (see the [module docs](self) for the conversion).
-///
-/// # Errors
-/// [`sextant_core::Error::InvalidOption`] for a `dt` or `max_seconds` that is not positive, a
-/// robot number of 0 or a window with fewer than two poses; a [`FileError`] naming the file,
-/// line and field for anything wrong in the files (a missing or non-numeric field, times out
-/// of order, a barcode or landmark listed twice, a range that is not positive).
-pub fn mrclam(
-    dataset_dir: &Path,
+/// Checks [`mrclam`]'s arguments.
+fn check_mrclam_arguments(
     robot: usize,
     dt: f64,
     max_seconds: Option<f64>,
-) -> Result<Dataset, SlamError> {
+) -> Result<(), SlamError> {
     if !(dt.is_finite() && dt > 0.0) {
         return Err(bad_argument(format!(
             "dt = {dt} s is not a positive time step"
@@ -920,22 +956,18 @@ pub fn mrclam(
     if robot == 0 {
         return Err(bad_argument("MRCLAM robots are numbered from 1".into()));
     }
-    let dir = dataset_dir;
-    let subject_of = read_barcodes(&dir.join("Barcodes.dat"))?;
-    let landmarks = read_landmarks(&dir.join("Landmark_Groundtruth.dat"))?;
-    let odometry: Vec<Sample<2>> = read_samples(
-        &dir.join(format!("Robot{robot}_Odometry.dat")),
-        &["t", "v", "omega"],
-        "an odometry record",
-    )?;
-    let truth_path = dir.join(format!("Robot{robot}_Groundtruth.dat"));
-    let truth: Vec<Sample<3>> = read_samples(
-        &truth_path,
-        &["t", "x", "y", "theta"],
-        "a ground-truth record",
-    )?;
-    let measurements = read_measurements(&dir.join(format!("Robot{robot}_Measurement.dat")))?;
+    Ok(())
+}
 
+/// The window the odometry and the ground truth both cover, at most `max_seconds` long: its
+/// start time and its number of steps of `dt`.
+fn window(
+    odometry: &[Sample<2>],
+    truth: &[Sample<3>],
+    robot: usize,
+    dt: f64,
+    max_seconds: Option<f64>,
+) -> Result<(f64, usize), SlamError> {
     // `records` refuses empty files, so both streams have a first and a last sample.
     let (Some(o0), Some(o1), Some(g0), Some(g1)) = (
         odometry.first(),
@@ -960,40 +992,55 @@ pub fn mrclam(
             (t_end - t0).max(0.0)
         )));
     }
-    let steps = steps as usize;
-    let poses = steps + 1;
-    let time = |k: usize| t0 + k as f64 * dt;
+    Ok((t0, steps as usize))
+}
 
-    let start = truth_at(&truth, t0).ok_or_else(|| {
-        invalid(
-            &truth_path,
-            0,
-            None,
-            format!("no ground truth at the window's start t = {t0:.3}, for the first pose"),
+/// The world frame → the frame of the first pose: p' = R₀ᵀ (p − p₀), θ' = θ − θ₀.
+struct StartFrame {
+    start: [f64; 3],
+    cos: f64,
+    sin: f64,
+}
+
+impl StartFrame {
+    fn new(start: [f64; 3]) -> Self {
+        Self {
+            start,
+            cos: start[2].cos(),
+            sin: start[2].sin(),
+        }
+    }
+
+    fn to_start(&self, x: f64, y: f64) -> (f64, f64) {
+        let (dx, dy) = (x - self.start[0], y - self.start[1]);
+        (
+            self.cos * dx + self.sin * dy,
+            -self.sin * dx + self.cos * dy,
         )
-    })?;
-    let (c, s) = (start[2].cos(), start[2].sin());
-    // The world frame → the frame of the first pose: p' = R₀ᵀ (p − p₀), θ' = θ − θ₀.
-    let to_start = |x: f64, y: f64| {
-        let (dx, dy) = (x - start[0], y - start[1]);
-        (c * dx + s * dy, -s * dx + c * dy)
-    };
+    }
+}
 
-    let held = Held::new(&odometry);
-    let odometer: Vec<Row> = (0..steps)
-        .map(|k| {
-            let (a, b) = (held.at(time(k)), held.at(time(k + 1)));
-            Row {
-                poses: vec![k],
-                values: vec![(b[0] - a[0]) / dt, (b[1] - a[1]) / dt],
-                line: 0,
-            }
-        })
-        .collect();
+/// How many measurements [`landmark_rows`] skipped, by reason.
+struct Skipped {
+    robots: usize,
+    unknown: usize,
+    outside: usize,
+}
 
+/// The rows of the measurements of known landmarks within the window of `poses` poses from
+/// `t0`, each at its nearest pose, the landmark in the first pose's frame.
+fn landmark_rows(
+    measurements: &[Measurement],
+    subject_of: &BTreeMap<i64, i64>,
+    landmarks: &BTreeMap<i64, [f64; 2]>,
+    frame: &StartFrame,
+    t0: f64,
+    dt: f64,
+    poses: usize,
+) -> (Vec<Row>, Skipped) {
     let (mut robots, mut unknown, mut outside) = (0usize, 0usize, 0usize);
     let mut seen = Vec::new();
-    for m in &measurements {
+    for m in measurements {
         let Some(subject) = subject_of.get(&m.barcode) else {
             unknown += 1;
             continue;
@@ -1011,7 +1058,7 @@ pub fn mrclam(
             outside += 1;
             continue;
         }
-        let (lx, ly) = to_start(l[0], l[1]);
+        let (lx, ly) = frame.to_start(l[0], l[1]);
         seen.push(Row {
             poses: vec![k as usize],
             values: vec![lx, ly, m.range, m.bearing],
@@ -1019,18 +1066,18 @@ pub fn mrclam(
         });
     }
 
-    let ground_truth: Vec<TruthRow> = (0..poses)
-        .filter_map(|k| {
-            let [x, y, theta] = truth_at(&truth, time(k))?;
-            let (x, y) = to_start(x, y);
-            Some(TruthRow {
-                pose: k,
-                t: k as f64 * dt,
-                values: vec![x, y, wrap(theta - start[2])],
-            })
-        })
-        .collect();
+    (
+        seen,
+        Skipped {
+            robots,
+            unknown,
+            outside,
+        },
+    )
+}
 
+/// MRCLAM's two sensors, their σ grown with √(dt / 0.1 s) where they are per step.
+fn mrclam_sensors(dt: f64) -> Vec<SensorSpec> {
     let grow = (dt / 0.1).sqrt();
     let odometer_spec = SensorSpec {
         name: "odometer".into(),
@@ -1050,6 +1097,99 @@ pub fn mrclam(
         calibration_of: None,
         random_walk: None,
     };
+    vec![odometer_spec, landmark_spec]
+}
+
+/// Robot `robot` of the MRCLAM data set in `dataset_dir` as a data set with a pose every `dt`
+/// seconds (0.1 s is a good choice: the commands are at most 0.086 m/s and mostly at most
+/// 0.41 rad/s, so a step moves the robots under 1 cm and turns them up to 0.04 rad, and a
+/// measurement is at most 0.05 s from its pose), over at most `max_seconds`
+/// from the start: an `odometer` sensor, a `landmarks` range-bearing sensor and the ground
+/// truth (see the [module docs](self) for the conversion).
+///
+/// # Errors
+/// [`sextant_core::Error::InvalidOption`] for a `dt` or `max_seconds` that is not positive, a
+/// robot number of 0 or a window with fewer than two poses; a [`FileError`] naming the file,
+/// line and field for anything wrong in the files (a missing or non-numeric field, times out
+/// of order, a barcode or landmark listed twice, a range that is not positive).
+pub fn mrclam(
+    dataset_dir: &Path,
+    robot: usize,
+    dt: f64,
+    max_seconds: Option<f64>,
+) -> Result<Dataset, SlamError> {
+    check_mrclam_arguments(robot, dt, max_seconds)?;
+    let dir = dataset_dir;
+    let subject_of = read_barcodes(&dir.join("Barcodes.dat"))?;
+    let landmarks = read_landmarks(&dir.join("Landmark_Groundtruth.dat"))?;
+    let odometry: Vec<Sample<2>> = read_samples(
+        &dir.join(format!("Robot{robot}_Odometry.dat")),
+        &["t", "v", "omega"],
+        "an odometry record",
+    )?;
+    let truth_path = dir.join(format!("Robot{robot}_Groundtruth.dat"));
+    let truth: Vec<Sample<3>> = read_samples(
+        &truth_path,
+        &["t", "x", "y", "theta"],
+        "a ground-truth record",
+    )?;
+    let measurements = read_measurements(&dir.join(format!("Robot{robot}_Measurement.dat")))?;
+
+    let (t0, steps) = window(&odometry, &truth, robot, dt, max_seconds)?;
+    let poses = steps + 1;
+    let time = |k: usize| t0 + k as f64 * dt;
+
+    let start = truth_at(&truth, t0).ok_or_else(|| {
+        invalid(
+            &truth_path,
+            0,
+            None,
+            format!("no ground truth at the window's start t = {t0:.3}, for the first pose"),
+        )
+    })?;
+    let frame = StartFrame::new(start);
+
+    let held = Held::new(&odometry);
+    let odometer: Vec<Row> = (0..steps)
+        .map(|k| {
+            let (a, b) = (held.at(time(k)), held.at(time(k + 1)));
+            Row {
+                poses: vec![k],
+                values: vec![(b[0] - a[0]) / dt, (b[1] - a[1]) / dt],
+                line: 0,
+            }
+        })
+        .collect();
+
+    let (
+        seen,
+        Skipped {
+            robots,
+            unknown,
+            outside,
+        },
+    ) = landmark_rows(
+        &measurements,
+        &subject_of,
+        &landmarks,
+        &frame,
+        t0,
+        dt,
+        poses,
+    );
+
+    let ground_truth: Vec<TruthRow> = (0..poses)
+        .filter_map(|k| {
+            let [x, y, theta] = truth_at(&truth, time(k))?;
+            let (x, y) = frame.to_start(x, y);
+            Some(TruthRow {
+                pose: k,
+                t: k as f64 * dt,
+                values: vec![x, y, wrap(theta - start[2])],
+            })
+        })
+        .collect();
+
     let set = dir.file_name().map_or_else(
         || dir.display().to_string(),
         |n| n.to_string_lossy().into_owned(),
@@ -1062,7 +1202,7 @@ pub fn mrclam(
         seen.len()
     );
     Ok(Dataset {
-        header: header(scenario, dt, poses, vec![odometer_spec, landmark_spec]),
+        header: header(scenario, dt, poses, mrclam_sensors(dt)),
         streams: vec![odometer, seen],
         ground_truth: Some(ground_truth),
     })
