@@ -287,52 +287,44 @@ fn mrclam_averages_the_held_commands_and_maps_barcodes() {
     assert_eq!(back.streams, data.streams);
 }
 
+/// Writes an MRCLAM robot 1 from `odometry` and `measurements` into `dir` and checks that
+/// converting it fails with a message holding each of `needles`.
+fn assert_mrclam_error(dir: &Path, odometry: &str, measurements: &str, needles: &[&str]) {
+    write_mrclam(dir, odometry, measurements);
+    let e = mrclam(dir, 1, 0.1, None).unwrap_err().to_string();
+    assert!(needles.iter().all(|n| e.contains(n)), "{e}");
+}
+
 #[test]
 fn mrclam_errors_name_the_file_line_and_field() {
     let dir = tempfile::tempdir().unwrap();
     // Line 4 is the second record after the two comment lines.
-    write_mrclam(
+    assert_mrclam_error(
         dir.path(),
         ODOMETRY,
         &MEASUREMENTS.replace("1.5 \t 0.2", "1.5 \t abc"),
-    );
-    let e = mrclam(dir.path(), 1, 0.1, None).unwrap_err().to_string();
-    assert!(
-        e.contains("Robot1_Measurement.dat:4") && e.contains("bearing") && e.contains("abc"),
-        "{e}"
+        &["Robot1_Measurement.dat:4", "bearing", "abc"],
     );
 
-    write_mrclam(
+    assert_mrclam_error(
         dir.path(),
         ODOMETRY,
         &MEASUREMENTS.replace("14 \t 1.5 \t 0.2", "14"),
-    );
-    let e = mrclam(dir.path(), 1, 0.1, None).unwrap_err().to_string();
-    assert!(
-        e.contains("Robot1_Measurement.dat:4") && e.contains("`range`") && e.contains("missing"),
-        "{e}"
+        &["Robot1_Measurement.dat:4", "`range`", "missing"],
     );
 
-    write_mrclam(
+    assert_mrclam_error(
         dir.path(),
         &ODOMETRY.replace("1000.500", "999.0"),
         MEASUREMENTS,
-    );
-    let e = mrclam(dir.path(), 1, 0.1, None).unwrap_err().to_string();
-    assert!(
-        e.contains("Robot1_Odometry.dat:5") && e.contains("field `t`") && e.contains("order"),
-        "{e}"
+        &["Robot1_Odometry.dat:5", "field `t`", "order"],
     );
 
-    write_mrclam(
+    assert_mrclam_error(
         dir.path(),
         ODOMETRY,
         &MEASUREMENTS.replace("63 \t 2.9", "6.5 \t 2.9"),
-    );
-    let e = mrclam(dir.path(), 1, 0.1, None).unwrap_err().to_string();
-    assert!(
-        e.contains("Robot1_Measurement.dat:3") && e.contains("barcode") && e.contains("integer"),
-        "{e}"
+        &["Robot1_Measurement.dat:3", "barcode", "integer"],
     );
 
     write_mrclam(dir.path(), ODOMETRY, MEASUREMENTS);

@@ -159,6 +159,38 @@ fn sigmas(c: &Calibrated) -> String {
 }
 
 /// Solves `data` and makes its line.
+/// The reference calibration: `data` (whose sensors are `sensors.0`) plus ground-truth
+/// positions every `args.reference_every` s as a sensor named after `sensors.1`, solved in the
+/// calib formulation.
+fn solve_reference(
+    args: &Args,
+    data: &Dataset,
+    name: &str,
+    sensors: (&str, &str),
+) -> Result<(Line, Calibrated), SlamError> {
+    let reference = with_truth_positions(
+        data,
+        &sensors.1.to_lowercase(),
+        args.reference_every,
+        args.mocap_sigma,
+        args.mocap_sigma / 4.0,
+    )?;
+    let label = format!(
+        "reference: {} + {} every {} s ({} positions)",
+        sensors.0,
+        sensors.1,
+        args.reference_every,
+        reference.streams[1].len()
+    );
+    solve(
+        &reference,
+        (name, &label),
+        Formulation::Calib,
+        &BTreeMap::new(),
+        args.max_iterations,
+    )
+}
+
 fn solve(
     data: &Dataset,
     label: (&str, &str),
@@ -294,25 +326,7 @@ fn run_optiodom(
                 estimate = Some(calibration_of(&c));
             }
         }
-        let reference = with_truth_positions(
-            &data,
-            "mocap",
-            args.reference_every,
-            args.mocap_sigma,
-            args.mocap_sigma / 4.0,
-        )?;
-        let sensors = format!(
-            "reference: wheels + mocap every {} s ({} positions)",
-            args.reference_every,
-            reference.streams[1].len()
-        );
-        let (line, c) = solve(
-            &reference,
-            (&name, &sensors),
-            Formulation::Calib,
-            &none,
-            args.max_iterations,
-        )?;
+        let (line, c) = solve_reference(args, &data, &name, ("wheels", "mocap"))?;
         lines.push(line);
         wheels_only.push((run, data));
         learned.push((
@@ -392,25 +406,7 @@ fn run_mrclam(
                 estimate = calibration_of(&c);
             }
         }
-        let reference = with_truth_positions(
-            &odometer,
-            "vicon",
-            args.reference_every,
-            args.mocap_sigma,
-            args.mocap_sigma / 4.0,
-        )?;
-        let sensors = format!(
-            "reference: odometer + Vicon every {} s ({} positions)",
-            args.reference_every,
-            reference.streams[1].len()
-        );
-        let (line, c) = solve(
-            &reference,
-            (&name, &sensors),
-            Formulation::Calib,
-            &none,
-            args.max_iterations,
-        )?;
+        let (line, c) = solve_reference(args, &odometer, &name, ("odometer", "Vicon"))?;
         lines.push(line);
         let from_truth = calibration_of(&c);
         for (what, cal) in [("landmarks", &estimate), ("the reference", &from_truth)] {

@@ -115,7 +115,7 @@ impl Eq for SensorKind {}
 
 impl std::fmt::Debug for SensorKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.0.label())
+        f.write_str(&self.0.label())
     }
 }
 
@@ -242,7 +242,9 @@ pub struct Dataset {
     pub ground_truth: Option<Vec<TruthRow>>,
 }
 
-fn invalid(path: &Path, line: usize, field: Option<&str>, message: String) -> FileError {
+/// An [`FileErrorKind::Invalid`] error at `path`'s line `line` (0: the whole file), field
+/// `field`.
+pub(crate) fn invalid(path: &Path, line: usize, field: Option<&str>, message: String) -> FileError {
     FileError::new(
         &path.display().to_string(),
         line,

@@ -43,7 +43,7 @@ pub enum CalibrationError {
         /// Its pose indices.
         poses: Vec<usize>,
         /// The sensor's kind.
-        kind: &'static str,
+        kind: String,
     },
     /// A ground-truth quaternion is zero.
     #[error("ground truth: {0:?} is not a pose (zero quaternion)")]
@@ -84,6 +84,6 @@ pub enum CalibrationError {
     #[error("{kind} rows cannot be simulated")]
     NotSimulated {
         /// The sensor's kind.
-        kind: &'static str,
+        kind: String,
     },
 }

@@ -108,8 +108,19 @@ pub trait SensorModel: Send + Sync + 'static {
     /// The kind's name in a header (`wheel-encoders`, …).
     fn name(&self) -> &'static str;
 
-    /// The kind's name in messages (`WheelEncoders`, …).
-    fn label(&self) -> &'static str;
+    /// The kind's name in messages: the name in camel case (`WheelEncoders`, …).
+    fn label(&self) -> String {
+        self.name()
+            .split('-')
+            .flat_map(|word| {
+                let mut c = word.chars();
+                c.next()
+                    .map(|first| first.to_ascii_uppercase())
+                    .into_iter()
+                    .chain(c)
+            })
+            .collect()
+    }
 
     /// The calibration parameters' names, in the order of the calibration variables.
     fn parameters(&self, three_d: bool) -> &'static [&'static str];
@@ -193,13 +204,13 @@ pub trait SensorModel: Send + Sync + 'static {
 }
 
 /// The message of a sensor that needs a 3D data set.
-pub(crate) fn needs_3d(label: &str) -> String {
-    format!("{label} needs a 3D data set")
+pub(crate) fn needs_3d(model: &dyn SensorModel) -> String {
+    format!("{} needs a 3D data set", model.label())
 }
 
 /// The message of a sensor that has only a 2D form.
-pub(crate) fn only_2d(label: &str) -> String {
-    format!("{label} is 2D only in this format")
+pub(crate) fn only_2d(model: &dyn SensorModel) -> String {
+    format!("{} is 2D only in this format", model.label())
 }
 
 impl Space {

@@ -108,7 +108,9 @@ use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
 use crate::SlamError;
-use crate::calib::dataset::{Dataset, FORMAT, Header, Row, SensorKind, SensorSpec, TruthRow};
+use crate::calib::dataset::{
+    Dataset, FORMAT, Header, Row, SensorKind, SensorSpec, TruthRow, invalid,
+};
 use crate::io::{FileError, FileErrorKind};
 
 /// The nominal σ of the OptiOdom wheel residual (forward [m], lateral [m], heading [rad]) per
@@ -137,15 +139,6 @@ pub const MRCLAM_MAX_TRUTH_GAP: f64 = 1.0;
 
 // ---------------------------------------------------------------------------------------------
 // Reading text files field by field
-
-fn invalid(path: &Path, line: usize, field: Option<&str>, message: String) -> FileError {
-    FileError::new(
-        &path.display().to_string(),
-        line,
-        field.map(str::to_owned),
-        FileErrorKind::Invalid { message },
-    )
-}
 
 fn bad_argument(message: String) -> SlamError {
     SlamError::Core(sextant_core::Error::InvalidOption(message))

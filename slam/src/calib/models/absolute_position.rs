@@ -18,9 +18,6 @@ impl SensorModel for AbsolutePositionModel {
     fn name(&self) -> &'static str {
         "absolute-position"
     }
-    fn label(&self) -> &'static str {
-        "AbsolutePosition"
-    }
     fn parameters(&self, three_d: bool) -> &'static [&'static str] {
         if three_d {
             &["lever_x", "lever_y", "lever_z"]

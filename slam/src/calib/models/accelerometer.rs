@@ -18,9 +18,6 @@ impl SensorModel for AccelerometerModel {
     fn name(&self) -> &'static str {
         "accelerometer"
     }
-    fn label(&self) -> &'static str {
-        "Accelerometer"
-    }
     fn parameters(&self, _: bool) -> &'static [&'static str] {
         &["accel_bias_x", "accel_bias_y", "accel_bias_z"]
     }
@@ -34,7 +31,7 @@ impl SensorModel for AccelerometerModel {
         3
     }
     fn unsupported(&self, three_d: bool) -> Option<String> {
-        (!three_d).then(|| needs_3d(self.label()))
+        (!three_d).then(|| needs_3d(self))
     }
     fn accepts(&self, poses: &[usize], count: usize) -> bool {
         poses[0] != 0 && poses[0] + 1 < count

@@ -19,9 +19,6 @@ impl SensorModel for GyroscopeModel {
     fn name(&self) -> &'static str {
         "gyroscope"
     }
-    fn label(&self) -> &'static str {
-        "Gyroscope"
-    }
     fn parameters(&self, _: bool) -> &'static [&'static str] {
         &["gyro_bias_x", "gyro_bias_y", "gyro_bias_z", "gyro_scale"]
     }
@@ -42,7 +39,7 @@ impl SensorModel for GyroscopeModel {
         3
     }
     fn unsupported(&self, three_d: bool) -> Option<String> {
-        (!three_d).then(|| needs_3d(self.label()))
+        (!three_d).then(|| needs_3d(self))
     }
     fn accepts(&self, poses: &[usize], count: usize) -> bool {
         poses[0] + 1 < count

@@ -18,9 +18,6 @@ impl SensorModel for LandmarkModel {
     fn name(&self) -> &'static str {
         "landmark-range-bearing"
     }
-    fn label(&self) -> &'static str {
-        "LandmarkRangeBearing"
-    }
     fn parameters(&self, _: bool) -> &'static [&'static str] {
         &[]
     }
@@ -34,7 +31,7 @@ impl SensorModel for LandmarkModel {
         2
     }
     fn unsupported(&self, three_d: bool) -> Option<String> {
-        three_d.then(|| only_2d(self.label()))
+        three_d.then(|| only_2d(self))
     }
     fn accepts(&self, _: &[usize], _: usize) -> bool {
         true

@@ -19,9 +19,6 @@ impl SensorModel for OdometerModel {
     fn name(&self) -> &'static str {
         "odometer"
     }
-    fn label(&self) -> &'static str {
-        "Odometer"
-    }
     fn parameters(&self, _: bool) -> &'static [&'static str] {
         &["velocity_scale", "yaw_rate_bias"]
     }
@@ -43,7 +40,7 @@ impl SensorModel for OdometerModel {
         3
     }
     fn unsupported(&self, three_d: bool) -> Option<String> {
-        three_d.then(|| only_2d(self.label()))
+        three_d.then(|| only_2d(self))
     }
     fn accepts(&self, poses: &[usize], count: usize) -> bool {
         poses[0] + 1 < count

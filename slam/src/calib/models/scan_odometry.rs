@@ -17,9 +17,6 @@ impl SensorModel for ScanOdometryModel {
     fn name(&self) -> &'static str {
         "scan-odometry"
     }
-    fn label(&self) -> &'static str {
-        "ScanOdometry"
-    }
     fn parameters(&self, _: bool) -> &'static [&'static str] {
         &["extrinsic_x", "extrinsic_y", "extrinsic_theta"]
     }

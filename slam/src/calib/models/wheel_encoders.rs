@@ -17,9 +17,6 @@ impl SensorModel for WheelEncoderModel {
     fn name(&self) -> &'static str {
         "wheel-encoders"
     }
-    fn label(&self) -> &'static str {
-        "WheelEncoders"
-    }
     fn parameters(&self, _: bool) -> &'static [&'static str] {
         &["r_left", "r_right", "baseline"]
     }
