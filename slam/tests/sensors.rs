@@ -612,3 +612,167 @@ fn wheel_calibration_end_to_end() {
     let worst = worst_error(&problem);
     assert!(worst < 0.05, "worst position error {worst} m");
 }
+
+// ---------------------------------------------------------------------------------------------
+// Sensor models: the registry, and a sensor added from outside the crate.
+
+mod custom_sensor {
+    use nalgebra::SVector;
+    use sextant_core::{AutoDiff, Factor, Residual};
+    use sextant_manifolds::{Real, Se2, lit};
+    use sextant_slam::calib::CalibrationError;
+    use sextant_slam::calib::dataset::Row;
+    use sextant_slam::calib::model::{RowContext, SensorModel, Trajectory};
+
+    /// A compass reading the heading θ plus a bias b: e = wrap(θ + b − z) [rad].
+    pub struct Heading {
+        z: f64,
+    }
+
+    impl Residual<4, 1> for Heading {
+        type Vars = (Se2, SVector<f64, 1>);
+        fn residual<T: Real>(&self, (x, b): (Se2<T>, SVector<T, 1>)) -> SVector<T, 1> {
+            let d = x.angle() + b[0] - lit::<T>(self.z);
+            SVector::from([d.sin().atan2(d.cos())])
+        }
+    }
+
+    /// The whole sensor: one type, one impl.
+    pub struct Compass;
+
+    impl SensorModel for Compass {
+        fn name(&self) -> &'static str {
+            "compass"
+        }
+        fn parameters(&self, _: bool) -> &'static [&'static str] {
+            &["compass_bias"]
+        }
+        fn prior_sigma(&self, _: &str, _: f64) -> f64 {
+            0.5
+        }
+        fn columns(&self, _: bool) -> &'static [&'static str] {
+            &["pose", "heading"]
+        }
+        fn residual_dim(&self, _: bool) -> usize {
+            1
+        }
+        fn accepts(&self, _: &[usize], _: usize) -> bool {
+            true
+        }
+        fn factor(&self, row: &Row, ctx: &RowContext<'_>) -> Box<dyn Factor> {
+            Box::new(AutoDiff::new(
+                [ctx.pose(row.poses[0]), ctx.calibration[0]],
+                Heading { z: row.values[0] },
+            ))
+        }
+        fn simulate(
+            &self,
+            truth: &Trajectory<'_>,
+            poses: &[usize],
+            bias: &[f64],
+            noise: &mut dyn FnMut(usize) -> f64,
+        ) -> Result<Vec<f64>, CalibrationError> {
+            let Trajectory::Planar { poses: x, .. } = truth else {
+                return Err(CalibrationError::NotSimulated { kind: self.label() });
+            };
+            Ok(vec![x[poses[0]].angle() + bias[0] + noise(0)])
+        }
+    }
+}
+
+#[test]
+fn the_registry_names_every_built_in_sensor() {
+    use sextant_slam::calib::dataset::SensorKind;
+    use sextant_slam::calib::models::{BUILT_IN, find};
+    assert_eq!(BUILT_IN.len(), 7);
+    for kind in BUILT_IN {
+        assert_eq!(find(kind.name()), Some(*kind));
+        let json = serde_json::to_string(kind).unwrap();
+        assert_eq!(json, format!("\"{}\"", kind.name()));
+        assert_eq!(serde_json::from_str::<SensorKind>(&json).unwrap(), *kind);
+    }
+    // The messages keep the names the closed enum printed.
+    assert_eq!(format!("{:?}", SensorKind::WheelEncoders), "WheelEncoders");
+    assert_eq!(
+        format!("{:?}", SensorKind::LandmarkRangeBearing),
+        "LandmarkRangeBearing"
+    );
+    let e = serde_json::from_str::<SensorKind>("\"sonar\"").unwrap_err();
+    assert!(e.to_string().contains("unknown variant `sonar`"), "{e}");
+    assert_eq!(
+        sextant_slam::calib::solve::prior_sigma("baseline", 0.5),
+        0.25
+    );
+    assert_eq!(
+        sextant_slam::calib::solve::prior_sigma("gyro_bias_y", 0.0),
+        0.1
+    );
+}
+
+#[test]
+fn a_sensor_defined_outside_the_crate_is_calibrated() {
+    use sextant_slam::calib::dataset::{Row, SensorKind, SensorSpec};
+    use sextant_slam::calib::model::{SensorModel, Trajectory};
+    use sextant_slam::calib::simulate::{SimOptions, simulate};
+    use sextant_slam::calib::solve::{CalibrateOptions, Formulation, calibrate};
+
+    let mut data = simulate(&SimOptions {
+        laps: 1,
+        loop_closures: 0,
+        ..Default::default()
+    })
+    .unwrap();
+    let truth: Vec<Se2> = data
+        .ground_truth
+        .as_ref()
+        .unwrap()
+        .iter()
+        .map(|t| Se2::new(t.values[0], t.values[1], t.values[2]))
+        .collect();
+    let trajectory = Trajectory::Planar {
+        poses: &truth,
+        twists: &[],
+        dt: data.header.dt,
+    };
+    let compass = custom_sensor::Compass;
+    let bias = 0.05;
+    let rows: Vec<Row> = (0..truth.len())
+        .step_by(10)
+        .map(|i| Row {
+            poses: vec![i],
+            values: compass
+                .simulate(&trajectory, &[i], &[bias], &mut |_| 0.0)
+                .unwrap(),
+            line: 0,
+        })
+        .collect();
+    data.header.sensors.push(SensorSpec {
+        name: "compass".into(),
+        kind: SensorKind::new(&custom_sensor::Compass),
+        sigma: vec![0.01],
+        min_sigma: vec![0.005],
+        calibration: [("compass_bias".to_string(), 0.0)].into(),
+        calibration_of: None,
+        random_walk: None,
+    });
+    data.streams.push(rows);
+    let c = calibrate(
+        &data,
+        &CalibrateOptions {
+            formulation: Formulation::Calib,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let b = c
+        .parameters
+        .iter()
+        .find(|p| p.name == "compass_bias")
+        .unwrap();
+    assert_eq!(b.sensor, "compass");
+    assert_eq!(b.prior_std, 0.5);
+    // The first pose is held at the origin, where the truth starts, so the heading readings
+    // observe the bias directly.
+    assert!((b.estimate - bias).abs() < 5e-3, "{}", b.estimate);
+    assert!(b.observed);
+}
