@@ -7,7 +7,9 @@
 //! DIR/groundtruth.csv   optional: pose,t,x,y,theta (2D) or pose,t,x,y,z,qx,qy,qz,qw (3D)
 //! ```
 //!
-//! Poses are numbered 0..`poses`, pose k at time k·`dt`. The streams, by sensor kind:
+//! Poses are numbered 0..`poses`, pose k at time k·`dt`. A sensor's `kind` names one of the
+//! registered [sensor models](super::model::SensorModel) ([`BUILT_IN`](super::models::BUILT_IN)),
+//! which fixes its columns and parameters. The streams, by sensor kind:
 //!
 //! | kind | columns | what |
 //! | --- | --- | --- |
