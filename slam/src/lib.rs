@@ -17,6 +17,7 @@
 //! | [`plot`] | trajectory pictures |
 //! | [`synthetic`] | simulated pose graphs with ground truth |
 //! | [`calib`] | sensor models with calibration variables, covariance variables, the four formulations |
+//! | [`datasets`] | converters from real robots' logs to calibration data sets |
 //! | [`corrupt`] | outlier loop closures as Vertigo's `generateDataset.py` draws them |
 //!
 //! The `sextant` program (`src/cli/`, built with the default `cli` feature) is a thin shell
@@ -25,6 +26,7 @@
 pub mod ba;
 pub mod calib;
 pub mod corrupt;
+pub mod datasets;
 pub mod graph;
 pub mod init;
 pub mod io;
@@ -62,6 +64,9 @@ pub enum SlamError {
     /// The optimiser never ran (nothing was solved).
     #[error("the optimiser did not run")]
     NotSolved,
+    /// A calibration data set or simulation is unusable.
+    #[error(transparent)]
+    Calibration(#[from] calib::CalibrationError),
     /// The graph is inconsistent.
     #[error("{message}")]
     Graph {
