@@ -8,6 +8,7 @@
 pub mod dataset;
 pub mod model;
 pub mod models;
+pub mod report;
 pub mod sensors;
 pub mod simulate;
 pub mod solve;
