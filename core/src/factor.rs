@@ -31,6 +31,14 @@ pub trait Factor: Send + Sync {
     fn name(&self) -> String {
         short_type_name(core::any::type_name::<Self>())
     }
+    /// For a wrapper that scales another factor's whitened residual by a factor it decides
+    /// itself (the robust back-ends of `sextant-robust`: a switch, an estimated covariance,
+    /// a max-mixture), that factor at `vars`, so that its verdict can be read from the
+    /// problem that stores it; `None`, the default, for every other factor.
+    fn residual_scale(&self, vars: &[&dyn Variable]) -> Result<Option<f64>, Error> {
+        let _ = vars;
+        Ok(None)
+    }
 }
 
 /// A boxed factor is a factor, so wrappers generic over `F: Factor` (robust kernels'
@@ -52,6 +60,9 @@ impl<F: Factor + ?Sized> Factor for Box<F> {
     }
     fn name(&self) -> String {
         (**self).name()
+    }
+    fn residual_scale(&self, vars: &[&dyn Variable]) -> Result<Option<f64>, Error> {
+        (**self).residual_scale(vars)
     }
 }
 

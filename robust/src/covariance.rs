@@ -250,6 +250,13 @@ impl<F: Factor> Factor for Dce<F> {
     fn name(&self) -> String {
         format!("Dce<{}>", self.0.inner.name())
     }
+    /// The mean residual scale of the covariance ([`scale`]).
+    fn residual_scale(&self, vars: &[&dyn Variable]) -> Result<Option<f64>, Error> {
+        let v = self
+            .0
+            .variable(vars, self.0.inner.residual_dim(), self.name())?;
+        Ok(Some(scale(v.as_slice())))
+    }
 }
 
 /// The whitened Cholesky factor K of a full covariance variable `p` of a residual of
@@ -377,6 +384,13 @@ impl<F: Factor> Factor for FullDce<F> {
     fn name(&self) -> String {
         format!("FullDce<{}>", self.0.inner.name())
     }
+    /// The mean residual scale (det C̃)^{−1/(2m)} = exp(−Σ vᵢ²/(2m)) of the covariance, as
+    /// [`scale`] of its diagonal's vᵢ (ln det C̃ = Σ vᵢ², see the type's docs).
+    fn residual_scale(&self, vars: &[&dyn Variable]) -> Result<Option<f64>, Error> {
+        let m = self.0.inner.residual_dim();
+        let p = self.0.variable(vars, m * (m + 1) / 2, self.name())?;
+        Ok(Some(scale(&p.as_slice()[..m])))
+    }
 }
 
 /// The closed form of dynamic covariance estimation (cDCE): the covariance eliminated at its
@@ -451,6 +465,10 @@ impl<F: Factor> Factor for ClosedFormDce<F> {
     }
     fn name(&self) -> String {
         format!("ClosedFormDce<{}>", self.inner.name())
+    }
+    /// [`ClosedFormDce::scale`].
+    fn residual_scale(&self, vars: &[&dyn Variable]) -> Result<Option<f64>, Error> {
+        self.scale(vars).map(Some)
     }
 }
 

@@ -1,6 +1,6 @@
 //! Graduated non-convexity (Yang, Antonante, Tzoumas & Carlone, "Graduated non-convexity for
 //! robust spatial perception: from non-minimal solvers to global outlier rejection", RA-L
-//! 2020), as a wrapper around any optimiser.
+//! 2020), as a wrapper around any optimiser ([`Gnc`]).
 //!
 //! The robust cost Σᵢ ρ(rᵢ²) is replaced by a surrogate ρ_μ that is convex for one extreme of
 //! μ and equals ρ at the other. Starting from the least-squares solution (no guess of which
@@ -15,9 +15,13 @@
 //!   between; μ₀ = 1/(2 q_max − 1), μ ← 1.4 μ until the weights are binary;
 //! - Geman-McClure: wᵢ = (μ/(μ + qᵢ))²; μ₀ = 2 q_max, μ ← max(1, μ/1.4), done after μ = 1.
 
-use sextant_core::{Error, FactorId, Problem, RobustKernel, Summary};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 
+use sextant_core::{Error, FactorId, Optimizer, Problem, RobustKernel, Summary};
+
+use crate::attach::Attached;
+use crate::error::RobustError;
 use crate::kernels::Scaled;
 
 /// The robust loss GNC graduates towards.
@@ -101,104 +105,245 @@ pub fn chi2_quantile_99(dof: usize) -> f64 {
     }
 }
 
-/// Graduated non-convexity over the factors it is given (the others stay least squares).
-#[derive(Clone, Debug, Default)]
-pub struct Gnc {
-    /// The options.
-    pub options: GncOptions,
+/// The weight GNC gives one factor, shared by the kernel the factor carries and the
+/// [`Attached`] handle that reports it: a [`Scaled`] kernel whose weight changes between
+/// solves.
+#[derive(Debug)]
+pub(crate) struct GncWeight(AtomicU64);
+
+impl GncWeight {
+    pub(crate) fn new(weight: f64) -> Self {
+        Self(AtomicU64::new(weight.to_bits()))
+    }
+
+    pub(crate) fn get(&self) -> f64 {
+        f64::from_bits(self.0.load(Ordering::Relaxed))
+    }
+
+    fn set(&self, weight: f64) {
+        self.0.store(weight.to_bits(), Ordering::Relaxed);
+    }
 }
 
-impl Gnc {
-    /// GNC with `options`.
-    pub fn new(options: GncOptions) -> Self {
-        Self { options }
+impl RobustKernel for GncWeight {
+    fn evaluate(&self, s: f64) -> [f64; 3] {
+        Scaled { weight: self.get() }.evaluate(s)
+    }
+}
+
+/// Graduated non-convexity over the factors it is given (the others stay least squares),
+/// around the optimiser `O` that solves each weighted problem (warm-started from the
+/// previous round).
+///
+/// As an [`Optimizer`] it returns one summary of all its rounds ([`Summary::merge`]); the
+/// rounds' own summaries and the final weights stay readable ([`report`](Self::report)).
+/// The factors keep a [`Scaled`] kernel with their final weight, so the problem afterwards
+/// is the last weighted problem.
+///
+/// ```
+/// use sextant_core::{LevenbergMarquardt, NoiseModel, Optimizer, Problem, symbols::X};
+/// use sextant_factors::Prior;
+/// use sextant_robust::{Gnc, GncOptions, Robustify, attach};
+/// use nalgebra::Vector1;
+///
+/// let mut problem = Problem::new();
+/// problem.add_variable(X(0), Vector1::new(0.0));
+/// let mut attached = Vec::new();
+/// for z in [1.0, 1.1, 0.9, 30.0] {
+///     let f = Box::new(Prior::new(X(0), Vector1::new(z)));
+///     attached.push(attach(&mut problem, &Robustify::Gnc, f, NoiseModel::unit(1)).unwrap());
+/// }
+/// let mut gnc = Gnc::attached(LevenbergMarquardt::default(), &attached, GncOptions::default())
+///     .unwrap();
+/// let summary = gnc.optimize(&mut problem).unwrap();
+/// assert!(gnc.report().unwrap().converged, "{summary}");
+/// assert!(attached[3].rejected(&problem).unwrap());
+/// assert!(!attached[0].rejected(&problem).unwrap());
+/// ```
+#[derive(Debug)]
+pub struct Gnc<O> {
+    /// The options.
+    pub options: GncOptions,
+    inner: O,
+    factors: Vec<(FactorId, Arc<GncWeight>)>,
+    report: Option<GncSummary>,
+}
+
+impl<O> Gnc<O> {
+    /// GNC over the factors `robust` of a problem, solving with `inner`.
+    pub fn new(inner: O, robust: impl IntoIterator<Item = FactorId>, options: GncOptions) -> Self {
+        Self {
+            options,
+            inner,
+            factors: robust
+                .into_iter()
+                .map(|id| (id, Arc::new(GncWeight::new(1.0))))
+                .collect(),
+            report: None,
+        }
     }
 
-    /// Runs GNC on the factors `robust` of `problem`, solving each weighted problem with
-    /// `solve` (any optimiser, warm-started from the previous round). The factors keep a
-    /// [`Scaled`] kernel with their final weight, so the problem afterwards is the last
-    /// weighted problem.
-    pub fn optimize(
-        &self,
-        problem: &mut Problem,
-        robust: &[FactorId],
-        mut solve: impl FnMut(&mut Problem) -> Result<Summary, Error>,
-    ) -> Result<GncSummary, Error> {
-        let o = &self.options;
-        if o.mu_step.is_nan() || o.mu_step <= 1.0 {
-            return Err(Error::InvalidOption(format!(
-                "GNC: mu_step {} must exceed 1",
-                o.mu_step
-            )));
-        }
-        let thresholds = robust
-            .iter()
-            .map(|&id| {
-                let f = problem.factor(id).ok_or(Error::MissingFactor(id.0))?;
-                Ok(o.threshold
-                    .unwrap_or_else(|| chi2_quantile_99(f.residual_dim())))
+    /// GNC over factors attached with [`Robustify::Gnc`](crate::Robustify::Gnc), whose
+    /// handles then report the weights ([`Attached::scale`] is √w).
+    ///
+    /// # Errors
+    /// [`RobustError::NotGnc`] for a factor attached with another method.
+    pub fn attached<'a>(
+        inner: O,
+        attached: impl IntoIterator<Item = &'a Attached>,
+        options: GncOptions,
+    ) -> Result<Self, RobustError> {
+        let factors = attached
+            .into_iter()
+            .map(|a| {
+                a.gnc_weight()
+                    .map(|w| (a.id(), w))
+                    .ok_or(RobustError::NotGnc(a.id()))
             })
-            .collect::<Result<Vec<f64>, Error>>()?;
-        let mut weights = vec![1.0; robust.len()];
-        set_weights(problem, robust, &weights)?;
-        let mut solves = vec![solve(problem)?];
-        let mut q = normalised(problem, robust, &thresholds)?;
-        let q_max = q.iter().copied().fold(0.0, f64::max);
-        let mut mu = match o.loss {
-            GncLoss::TruncatedLeastSquares if q_max <= 1.0 => {
-                // Every factor is already inside the threshold: least squares is the answer.
-                return Ok(GncSummary {
-                    solves,
-                    weights: robust.iter().copied().zip(weights).collect(),
-                    mu: f64::INFINITY,
-                    converged: true,
-                });
-            }
-            GncLoss::TruncatedLeastSquares => 1.0 / (2.0 * q_max - 1.0),
-            GncLoss::GemanMcClure => (2.0 * q_max).max(1.0),
-        };
-        let mut previous_cost = f64::INFINITY;
-        let mut converged = false;
-        for _ in 0..o.max_rounds {
-            for (w, &qi) in weights.iter_mut().zip(&q) {
-                *w = weight(o.loss, mu, qi);
-            }
-            set_weights(problem, robust, &weights)?;
-            let summary = solve(problem)?;
-            let cost = summary.final_cost;
-            solves.push(summary);
-            q = normalised(problem, robust, &thresholds)?;
-            let done = match o.loss {
-                GncLoss::TruncatedLeastSquares => weights
-                    .iter()
-                    .all(|w| *w <= o.weight_tolerance || *w >= 1.0 - o.weight_tolerance),
-                GncLoss::GemanMcClure => mu <= 1.0,
-            };
-            let stalled = (previous_cost - cost).abs() <= o.cost_tolerance * cost.max(1e-300);
-            if done || (stalled && o.loss == GncLoss::TruncatedLeastSquares) {
-                converged = true;
-                break;
-            }
-            previous_cost = cost;
-            mu = match o.loss {
-                GncLoss::TruncatedLeastSquares => mu * o.mu_step,
-                GncLoss::GemanMcClure => (mu / o.mu_step).max(1.0),
-            };
-        }
-        log::info!(
-            "GNC ({:?}): {} rounds, mu {mu:.3e}, {} of {} factors kept",
-            o.loss,
-            solves.len() - 1,
-            weights.iter().filter(|w| **w >= 0.5).count(),
-            weights.len()
-        );
-        Ok(GncSummary {
-            solves,
-            weights: robust.iter().copied().zip(weights).collect(),
-            mu,
-            converged,
+            .collect::<Result<_, _>>()?;
+        Ok(Self {
+            options,
+            inner,
+            factors,
+            report: None,
         })
     }
+
+    /// What the last run did: every round's summary and the final weights; `None` before
+    /// the first run.
+    pub fn report(&self) -> Option<&GncSummary> {
+        self.report.as_ref()
+    }
+
+    /// The summaries of the last run's solves, the least-squares start first (empty before
+    /// the first run).
+    pub fn rounds(&self) -> &[Summary] {
+        self.report.as_ref().map_or(&[], |r| &r.solves)
+    }
+
+    /// The current weight of each factor, in the order given (1 before the first run).
+    pub fn weights(&self) -> Vec<(FactorId, f64)> {
+        self.factors.iter().map(|(id, w)| (*id, w.get())).collect()
+    }
+
+    /// The inner optimiser.
+    pub fn inner(&self) -> &O {
+        &self.inner
+    }
+
+    /// The inner optimiser, mutably (to change its options between runs).
+    pub fn inner_mut(&mut self) -> &mut O {
+        &mut self.inner
+    }
+
+    /// Runs GNC solving each weighted problem with `solve` instead of the inner optimiser,
+    /// for a solver that is a closure rather than an [`Optimizer`] (`O` may then be `()`).
+    pub fn optimize_with(
+        &mut self,
+        problem: &mut Problem,
+        solve: impl FnMut(&mut Problem) -> Result<Summary, Error>,
+    ) -> Result<&GncSummary, Error> {
+        let report = graduate(&self.options, &self.factors, problem, solve)?;
+        Ok(self.report.insert(report))
+    }
+}
+
+impl<O: Optimizer> Optimizer for Gnc<O> {
+    fn optimize(&mut self, problem: &mut Problem) -> Result<Summary, Error> {
+        let inner = &mut self.inner;
+        let report = graduate(&self.options, &self.factors, problem, |p| inner.optimize(p))?;
+        let merged = Summary::merge(&report.solves, report.solves.len().saturating_sub(1))
+            .ok_or_else(|| Error::InvalidOption("GNC ran no solve".into()))?;
+        self.report = Some(report);
+        Ok(merged)
+    }
+
+    fn name(&self) -> &'static str {
+        "GNC"
+    }
+}
+
+/// Runs GNC on `factors` of `problem` with `solve`; see [`Gnc`].
+fn graduate(
+    o: &GncOptions,
+    factors: &[(FactorId, Arc<GncWeight>)],
+    problem: &mut Problem,
+    mut solve: impl FnMut(&mut Problem) -> Result<Summary, Error>,
+) -> Result<GncSummary, Error> {
+    if o.mu_step.is_nan() || o.mu_step <= 1.0 {
+        return Err(Error::InvalidOption(format!(
+            "GNC: mu_step {} must exceed 1",
+            o.mu_step
+        )));
+    }
+    let robust: Vec<FactorId> = factors.iter().map(|(id, _)| *id).collect();
+    let thresholds = robust
+        .iter()
+        .map(|&id| {
+            let f = problem.factor(id).ok_or(Error::MissingFactor(id.0))?;
+            Ok(o.threshold
+                .unwrap_or_else(|| chi2_quantile_99(f.residual_dim())))
+        })
+        .collect::<Result<Vec<f64>, Error>>()?;
+    let mut weights = vec![1.0; robust.len()];
+    set_weights(problem, factors, &weights)?;
+    let mut solves = vec![solve(problem)?];
+    let mut q = normalised(problem, &robust, &thresholds)?;
+    let q_max = q.iter().copied().fold(0.0, f64::max);
+    let mut mu = match o.loss {
+        GncLoss::TruncatedLeastSquares if q_max <= 1.0 => {
+            // Every factor is already inside the threshold: least squares is the answer.
+            return Ok(GncSummary {
+                solves,
+                weights: robust.into_iter().zip(weights).collect(),
+                mu: f64::INFINITY,
+                converged: true,
+            });
+        }
+        GncLoss::TruncatedLeastSquares => 1.0 / (2.0 * q_max - 1.0),
+        GncLoss::GemanMcClure => (2.0 * q_max).max(1.0),
+    };
+    let mut previous_cost = f64::INFINITY;
+    let mut converged = false;
+    for _ in 0..o.max_rounds {
+        for (w, &qi) in weights.iter_mut().zip(&q) {
+            *w = weight(o.loss, mu, qi);
+        }
+        set_weights(problem, factors, &weights)?;
+        let summary = solve(problem)?;
+        let cost = summary.final_cost;
+        solves.push(summary);
+        q = normalised(problem, &robust, &thresholds)?;
+        let done = match o.loss {
+            GncLoss::TruncatedLeastSquares => weights
+                .iter()
+                .all(|w| *w <= o.weight_tolerance || *w >= 1.0 - o.weight_tolerance),
+            GncLoss::GemanMcClure => mu <= 1.0,
+        };
+        let stalled = (previous_cost - cost).abs() <= o.cost_tolerance * cost.max(1e-300);
+        if done || (stalled && o.loss == GncLoss::TruncatedLeastSquares) {
+            converged = true;
+            break;
+        }
+        previous_cost = cost;
+        mu = match o.loss {
+            GncLoss::TruncatedLeastSquares => mu * o.mu_step,
+            GncLoss::GemanMcClure => (mu / o.mu_step).max(1.0),
+        };
+    }
+    log::info!(
+        "GNC ({:?}): {} rounds, mu {mu:.3e}, {} of {} factors kept",
+        o.loss,
+        solves.len() - 1,
+        weights.iter().filter(|w| **w >= 0.5).count(),
+        weights.len()
+    );
+    Ok(GncSummary {
+        solves,
+        weights: robust.into_iter().zip(weights).collect(),
+        mu,
+        converged,
+    })
 }
 
 /// The closed-form weight of a factor with normalised residual `q` at `mu`.
@@ -220,10 +365,15 @@ fn weight(loss: GncLoss, mu: f64, q: f64) -> f64 {
     }
 }
 
-fn set_weights(problem: &mut Problem, robust: &[FactorId], weights: &[f64]) -> Result<(), Error> {
-    for (&id, &weight) in robust.iter().zip(weights) {
-        let kernel: Arc<dyn RobustKernel> = Arc::new(Scaled { weight });
-        problem.set_kernel(id, Some(kernel))?;
+fn set_weights(
+    problem: &mut Problem,
+    factors: &[(FactorId, Arc<GncWeight>)],
+    weights: &[f64],
+) -> Result<(), Error> {
+    for ((id, cell), &weight) in factors.iter().zip(weights) {
+        cell.set(weight);
+        let kernel: Arc<dyn RobustKernel> = cell.clone();
+        problem.set_kernel(*id, Some(kernel))?;
     }
     Ok(())
 }

@@ -171,4 +171,9 @@ impl<F: Factor> Factor for MaxMixture<F> {
     fn name(&self) -> String {
         format!("MaxMixture<{}>", self.inner.name())
     }
+    /// 1 when the first component wins (the measurement's own Gaussian for
+    /// [`with_null_hypothesis`](Self::with_null_hypothesis)), 0 when another does.
+    fn residual_scale(&self, vars: &[&dyn Variable]) -> Result<Option<f64>, Error> {
+        Ok(Some(if self.active(vars)? == 0 { 1.0 } else { 0.0 }))
+    }
 }

@@ -154,4 +154,10 @@ impl<F: Factor> Factor for Switchable<F> {
     fn name(&self) -> String {
         format!("Switchable<{}>", self.inner.name())
     }
+    /// ψ(s), the factor the switch multiplies the residual by.
+    fn residual_scale(&self, vars: &[&dyn Variable]) -> Result<Option<f64>, Error> {
+        let last = vars.last().ok_or(Error::MissingKey(self.switch()))?;
+        let switch = downcast::<Vector1<f64>>(self.switch(), *last)?;
+        Ok(Some(self.function.apply(switch.x).0))
+    }
 }

@@ -16,8 +16,8 @@ use sextant_core::{
 use sextant_factors::{Between, G2oChart};
 use sextant_manifolds::{LieGroup, Se2, Se3};
 use sextant_robust::{
-    Cauchy, ClosedFormDce, Dce, Dcs, FullDce, Gnc, GncLoss, GncOptions, Huber, MaxMixture,
-    SwitchFunction, Switchable, covariance_variable, full_covariance_variable,
+    Attached, Cauchy, ClosedFormDce, Dce, FullDce, Gnc, GncLoss, GncOptions, Huber, MaxMixture,
+    Robustify, SwitchFunction, Switchable, attach, covariance_variable, full_covariance_variable,
 };
 
 fn x(i: u64) -> Key {
@@ -282,7 +282,10 @@ enum Method {
 
 struct Built {
     problem: Problem,
+    /// The loop closures' ids.
     loops: Vec<FactorId>,
+    /// Their handles (none for least squares).
+    attached: Vec<Attached>,
 }
 
 fn info() -> NoiseModel {
@@ -291,6 +294,23 @@ fn info() -> NoiseModel {
 
 fn loop_info() -> NoiseModel {
     NoiseModel::from_sigmas(&SIGMA_LOOP).unwrap()
+}
+
+impl Method {
+    /// What the method attaches to a loop closure; `None` for least squares.
+    fn robustify(self) -> Option<Robustify> {
+        Some(match self {
+            Method::L2 => return None,
+            Method::GncTls | Method::GncGm => Robustify::Gnc,
+            Method::Huber => Robustify::kernel(Huber { k: 1.0 }),
+            Method::Dcs => Robustify::dcs(1.0),
+            Method::Sc => Robustify::switchable(SwitchFunction::Linear),
+            Method::ScSigmoid => Robustify::switchable(SwitchFunction::Sigmoid),
+            Method::Dce => Robustify::dce(),
+            Method::ClosedFormDce => Robustify::ClosedFormDce,
+            Method::MaxMixture => Robustify::null_hypothesis(0.01, 1e-4),
+        })
+    }
 }
 
 fn build(g: &Graph, method: Method) -> Built {
@@ -304,49 +324,23 @@ fn build(g: &Graph, method: Method) -> Built {
             .unwrap();
     }
     p.set_constant(x(0), true).unwrap();
-    let mut loops = Vec::new();
-    for (k, &(i, j, z, _)) in g.loops.iter().enumerate() {
-        let f = Between::<Se2, G2oChart>::new(x(i), x(j), z);
-        let id = match method {
-            Method::L2 | Method::GncTls | Method::GncGm => p.add_factor(f, loop_info()),
-            Method::Huber => p.add_robust_factor(f, loop_info(), Arc::new(Huber { k: 1.0 })),
-            Method::Dcs => p.add_robust_factor(f, loop_info(), Arc::new(Dcs { phi: 1.0 })),
-            Method::Sc | Method::ScSigmoid => {
-                let function = if method == Method::Sc {
-                    SwitchFunction::Linear
-                } else {
-                    SwitchFunction::Sigmoid
-                };
-                let s = Key::new('s', k as u64);
-                p.add_variable(s, function.variable(function.initial()));
-                let (prior, noise) = function
-                    .prior(s, function.initial(), function.prior_sigma())
-                    .unwrap();
-                p.add_factor(prior, noise).unwrap();
-                p.add_factor(Switchable::new(f, s, function), loop_info())
-            }
-            Method::Dce => {
-                let c = Key::new('c', k as u64);
-                p.add_variable(c, covariance_variable(3));
-                let d = Dce::new(f, loop_info(), c).unwrap();
-                let unit = d.unit_noise();
-                p.add_factor(d, unit)
-            }
-            Method::ClosedFormDce => {
-                let d = ClosedFormDce::new(f, loop_info()).unwrap();
-                let unit = d.unit_noise();
-                p.add_factor(d, unit)
-            }
-            Method::MaxMixture => {
-                let d = MaxMixture::with_null_hypothesis(f, loop_info(), 0.01, 1e-4).unwrap();
-                let unit = d.unit_noise();
-                p.add_factor(d, unit)
+    let (mut loops, mut attached) = (Vec::new(), Vec::new());
+    for &(i, j, z, _) in &g.loops {
+        let f = Box::new(Between::<Se2, G2oChart>::new(x(i), x(j), z));
+        match method.robustify() {
+            None => loops.push(p.add_entry(f, loop_info(), None).unwrap()),
+            Some(r) => {
+                let a = attach(&mut p, &r, f, loop_info()).unwrap();
+                loops.push(a.id());
+                attached.push(a);
             }
         }
-        .unwrap();
-        loops.push(id);
     }
-    Built { problem: p, loops }
+    Built {
+        problem: p,
+        loops,
+        attached,
+    }
 }
 
 /// Largest position difference between the solution and `reference`.
@@ -369,15 +363,17 @@ fn solve(b: &mut Built, method: Method) {
             } else {
                 GncLoss::GemanMcClure
             };
-            let gnc = Gnc::new(GncOptions {
+            let options = GncOptions {
                 loss,
                 ..Default::default()
-            });
-            let mut lm = LevenbergMarquardt::default();
-            let s = gnc
-                .optimize(&mut b.problem, &b.loops, |p| lm.optimize(p))
-                .unwrap();
-            assert!(s.converged, "{method:?} did not converge");
+            };
+            let mut gnc =
+                Gnc::attached(LevenbergMarquardt::default(), &b.attached, options).unwrap();
+            let merged = gnc.optimize(&mut b.problem).unwrap();
+            let report = gnc.report().unwrap();
+            assert!(report.converged, "{method:?} did not converge");
+            let iterations: usize = gnc.rounds().iter().map(|s| s.iterations.len()).sum();
+            assert_eq!(merged.iterations.len(), iterations);
         }
         _ => {
             let mut lm = LevenbergMarquardt::default();
@@ -464,14 +460,17 @@ fn switches_identify_the_outliers() {
     let g = graph(12, 3);
     let mut b = build(&g, Method::Sc);
     solve(&mut b, Method::Sc);
-    for (k, l) in g.loops.iter().enumerate() {
+    for (k, (l, a)) in g.loops.iter().zip(&b.attached).enumerate() {
+        let key = a.switch().unwrap();
         let s = b
             .problem
             .values()
-            .get::<nalgebra::Vector1<f64>>(Key::new('s', k as u64))
+            .get::<nalgebra::Vector1<f64>>(key)
             .unwrap()
             .x;
+        assert_eq!(a.scale(&b.problem).unwrap(), s);
         assert_eq!(s < 0.5, l.3, "loop {k} ({}, {}) switch {s}", l.0, l.1);
+        assert_eq!(a.rejected(&b.problem).unwrap(), l.3);
     }
 }
 

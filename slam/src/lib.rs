@@ -44,6 +44,9 @@ pub enum SlamError {
     /// A noise model could not be built.
     #[error(transparent)]
     Noise(#[from] sextant_core::NoiseError),
+    /// A robust method could not be attached or its verdict read ([`robust`]).
+    #[error(transparent)]
+    Robust(#[from] sextant_robust::RobustError),
     /// Outliers could not be added ([`corrupt::corrupt`]).
     #[error(transparent)]
     Corrupt(#[from] corrupt::CorruptError),

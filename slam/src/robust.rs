@@ -2,159 +2,25 @@
 //! by default), or the robust records a Vertigo file carries, and the per-edge verdicts.
 //!
 //! Outlier verdicts use one scale per robust edge, the factor by which its whitened residual
-//! ended up multiplied: √ρ′(s) for a kernel (the DCS scale s of Agarwal et al. for `dcs`),
-//! ψ(s) for a switch, exp(−w̄/2) for an estimated covariance, √w for a GNC weight, 1 or 0 for
-//! the winning max-mixture component. An edge is rejected when its scale ends below 0.5.
+//! ended up multiplied ([`Attached::scale`]): √ρ′(s) for a kernel (the DCS scale s of Agarwal
+//! et al. for `dcs`), ψ(s) for a switch, exp(−w̄/2) for an estimated covariance, √w for a GNC
+//! weight, 1 or 0 for the winning max-mixture component. An edge is rejected when its scale
+//! ends below 0.5.
 
-use std::collections::{BTreeMap, BTreeSet, HashMap};
-use std::fmt;
-use std::str::FromStr;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
-use nalgebra::DVector;
-use sextant_core::{Factor, FactorId, Key, NoiseModel, Problem, RobustKernel, Summary};
+use sextant_core::{FactorId, Key, Problem, Summary};
 use sextant_robust::{
-    Cauchy, ClosedFormDce, Component, Dce, Dcs, GemanMcClure, Gnc, GncLoss, GncOptions, Huber,
-    MaxMixture, Scaled, SwitchFunction, Switchable, Tukey, chi2_quantile_99, covariance,
-    covariance_variable,
+    Attached, Gnc, Mixand, RobustError, Robustify, Scaled, SwitchFunction, add_switch, attach,
+    chi2_quantile_99,
 };
+
+pub use sextant_robust::{ROBUST_SYNTAX, RobustMethod};
 
 use crate::SlamError;
 use crate::graph::{Edge, PoseGraph, RobustTag, Vertex};
-use crate::posegraph::{Built, ErrorConvention, build_problem_with, edge_factor, edge_noise};
-
-/// A robust method, as `sextant optimize --robust` names it.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub enum RobustMethod {
-    /// Least squares (edges tagged robust in the file keep their tags).
-    #[default]
-    None,
-    /// `huber:K`.
-    Huber(f64),
-    /// `cauchy:K`.
-    Cauchy(f64),
-    /// `gm:K`, Geman-McClure.
-    GemanMcClure(f64),
-    /// `tukey:K`.
-    Tukey(f64),
-    /// `dcs:PHI`, dynamic covariance scaling.
-    Dcs(f64),
-    /// `sc[:SIGMA]`, switchable constraints with the linear switch function and prior σ.
-    Switchable(f64),
-    /// `sc-sigmoid`, switchable constraints with the sigmoid switch function.
-    SwitchableSigmoid,
-    /// `dce`, dynamic covariance estimation (a covariance variable per edge).
-    Dce,
-    /// `cdce`, its closed form.
-    ClosedFormDce,
-    /// `maxmix:W[:S]`, max-mixture with a null hypothesis of weight W and information scaled
-    /// by S (default 1e-8: a null hypothesis much wider than the loop closures' initial
-    /// errors, so that true loop closures far off at the initial guess still win).
-    MaxMixture {
-        /// The null hypothesis' weight.
-        weight: f64,
-        /// Its information scale.
-        scale: f64,
-    },
-    /// `gnc-tls[:C]`, graduated non-convexity towards truncated least squares, with the
-    /// threshold c̄² = C in χ² units (default: the χ² 0.99 quantile of each edge's dimension).
-    GncTls(Option<f64>),
-    /// `gnc-gm[:C]`, graduated non-convexity towards Geman-McClure, threshold as for TLS.
-    GncGm(Option<f64>),
-    /// `auto`: dynamic covariance scaling (Φ = 1), robust to the start, then least squares
-    /// on the edges it keeps ([`solve`]). No parameter.
-    Auto,
-}
-
-/// The syntax `--robust` accepts, for error messages.
-pub const ROBUST_SYNTAX: &str = "none|auto|huber:K|cauchy:K|gm:K|tukey:K|dcs:PHI|sc[:SIGMA]|sc-sigmoid|\
-                                 dce|cdce|maxmix:W[:S]|gnc-tls[:C]|gnc-gm[:C]";
-
-impl FromStr for RobustMethod {
-    type Err = String;
-    fn from_str(text: &str) -> Result<Self, String> {
-        let mut parts = text.split(':');
-        let name = parts.next().unwrap_or_default();
-        let args: Vec<&str> = parts.collect();
-        let number = |i: usize, default: Option<f64>| -> Result<f64, String> {
-            match args.get(i) {
-                Some(a) => match a.parse::<f64>() {
-                    Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-                    _ => Err(format!(
-                        "robust method `{text}`: parameter `{a}` is not a positive number"
-                    )),
-                },
-                None => default.ok_or_else(|| {
-                    format!("robust method `{text}` needs a parameter ({ROBUST_SYNTAX})")
-                }),
-            }
-        };
-        let max_args = match name {
-            "none" | "auto" | "sc-sigmoid" | "dce" | "cdce" => 0,
-            "maxmix" => 2,
-            _ => 1,
-        };
-        if args.len() > max_args {
-            return Err(format!(
-                "robust method `{text}`: too many parameters ({ROBUST_SYNTAX})"
-            ));
-        }
-        Ok(match name {
-            "none" => Self::None,
-            "auto" => Self::Auto,
-            "huber" => Self::Huber(number(0, None)?),
-            "cauchy" => Self::Cauchy(number(0, None)?),
-            "gm" => Self::GemanMcClure(number(0, None)?),
-            "tukey" => Self::Tukey(number(0, None)?),
-            "dcs" => Self::Dcs(number(0, Some(1.0))?),
-            "sc" => Self::Switchable(number(0, Some(1.0))?),
-            "sc-sigmoid" => Self::SwitchableSigmoid,
-            "dce" => Self::Dce,
-            "cdce" => Self::ClosedFormDce,
-            "maxmix" => {
-                let weight = number(0, None)?;
-                if weight >= 1.0 {
-                    return Err(format!(
-                        "robust method `{text}`: the weight must be below 1"
-                    ));
-                }
-                let scale = number(1, Some(1e-8))?;
-                if scale > 1.0 {
-                    return Err(format!(
-                        "robust method `{text}`: the scale must be at most 1"
-                    ));
-                }
-                Self::MaxMixture { weight, scale }
-            }
-            "gnc-tls" => Self::GncTls(args.first().map(|_| number(0, None)).transpose()?),
-            "gnc-gm" => Self::GncGm(args.first().map(|_| number(0, None)).transpose()?),
-            _ => return Err(format!("unknown robust method `{text}` ({ROBUST_SYNTAX})")),
-        })
-    }
-}
-
-impl fmt::Display for RobustMethod {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Self::None => write!(f, "none"),
-            Self::Auto => write!(f, "auto"),
-            Self::Huber(k) => write!(f, "huber:{k}"),
-            Self::Cauchy(k) => write!(f, "cauchy:{k}"),
-            Self::GemanMcClure(k) => write!(f, "gm:{k}"),
-            Self::Tukey(k) => write!(f, "tukey:{k}"),
-            Self::Dcs(phi) => write!(f, "dcs:{phi}"),
-            Self::Switchable(sigma) => write!(f, "sc:{sigma}"),
-            Self::SwitchableSigmoid => write!(f, "sc-sigmoid"),
-            Self::Dce => write!(f, "dce"),
-            Self::ClosedFormDce => write!(f, "cdce"),
-            Self::MaxMixture { weight, scale } => write!(f, "maxmix:{weight}:{scale}"),
-            Self::GncTls(None) => write!(f, "gnc-tls"),
-            Self::GncTls(Some(c)) => write!(f, "gnc-tls:{c}"),
-            Self::GncGm(None) => write!(f, "gnc-gm"),
-            Self::GncGm(Some(c)) => write!(f, "gnc-gm:{c}"),
-        }
-    }
-}
+use crate::posegraph::{Built, ErrorConvention, build_problem_with};
 
 /// Which edges a robust method is put on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -166,17 +32,6 @@ pub enum Selection {
     All,
 }
 
-/// How one robust edge entered the problem.
-#[derive(Clone, Debug)]
-enum Plan {
-    Kernel(Arc<dyn RobustKernel>),
-    Switch(Key, SwitchFunction),
-    Dce(Key),
-    ClosedFormDce,
-    MaxMixture(Vec<(f64, f64)>),
-    Gnc,
-}
-
 /// A pose-graph problem with robust edges.
 pub struct RobustProblem {
     /// The problem and its edge map.
@@ -185,19 +40,9 @@ pub struct RobustProblem {
     pub method: RobustMethod,
     /// The robust edges: factor id, edge index.
     pub robust: Vec<(FactorId, usize)>,
-    plans: Vec<Plan>,
+    /// The handle of each robust edge, in the order of `robust`.
+    attached: Vec<Attached>,
     convention: ErrorConvention,
-    gnc_weights: Option<Vec<f64>>,
-}
-
-/// The switch key of edge `index` (or of the file's switch `index`).
-pub fn switch_key(index: u64) -> Key {
-    Key::new('s', index)
-}
-
-/// The covariance key of edge `index`.
-pub fn covariance_key(index: u64) -> Key {
-    Key::new('c', index)
 }
 
 /// Builds the problem of `graph` with `method` on the edges `selection` picks. With
@@ -222,195 +67,100 @@ pub fn build(
         })
         .map(|(i, _)| i)
         .collect();
-    let mut switches_added = BTreeSet::new();
+    let robustify = method.robustify();
+    let mut switches = BTreeMap::new();
     build_planned(
         graph,
         initial,
         convention,
         path,
         method,
-        |problem, index, edge, dim| {
-            if method == RobustMethod::None {
-                match edge.robust {
-                    None => Ok(None),
-                    Some(tag) => Ok(Some(tagged(
-                        graph,
-                        problem,
-                        edge,
-                        tag,
-                        &mut switches_added,
-                    )?)),
-                }
-            } else if selected.contains(&index) {
-                Ok(Some(planned(problem, method, index as u64, dim)?))
-            } else {
-                Ok(None)
-            }
+        |problem, index, edge| match &robustify {
+            None => edge
+                .robust
+                .map(|tag| tagged(graph, problem, tag, &mut switches))
+                .transpose(),
+            Some(r) if selected.contains(&index) => Ok(Some(r.clone())),
+            Some(_) => Ok(None),
         },
     )
 }
 
-/// Builds the problem of `graph` with the robust plan `plan` gives each edge (edge index,
-/// edge, residual dimension), `None` for plain least squares.
+/// Builds the problem of `graph` with the robust method `plan` gives each edge (edge index,
+/// edge), `None` for plain least squares.
 fn build_planned(
     graph: &PoseGraph,
     initial: &BTreeMap<u64, Vertex>,
     convention: ErrorConvention,
     path: &str,
     method: RobustMethod,
-    mut plan: impl FnMut(&mut Problem, usize, &Edge, usize) -> Result<Option<Plan>, SlamError>,
+    mut plan: impl FnMut(&mut Problem, usize, &Edge) -> Result<Option<Robustify>, SlamError>,
 ) -> Result<RobustProblem, SlamError> {
     let mut robust = Vec::new();
-    let mut plans = Vec::new();
+    let mut attached = Vec::new();
     let built = build_problem_with(
         graph,
         initial,
         convention,
         path,
-        |problem, index, edge, factor, noise| {
-            let planned = plan(problem, index, edge, factor.residual_dim())?;
-            let id = match &planned {
-                None => problem.add_entry(factor, noise, None)?,
-                Some(p) => add(problem, p, factor, noise)?,
-            };
-            if let Some(p) = planned {
-                robust.push((id, index));
-                plans.push(p);
+        |problem, index, edge, factor, noise| match plan(problem, index, edge)? {
+            None => Ok(problem.add_entry(factor, noise, None)?),
+            Some(r) => {
+                let a = attach(problem, &r, factor, noise)?;
+                robust.push((a.id(), index));
+                attached.push(a);
+                Ok(robust[robust.len() - 1].0)
             }
-            Ok(id)
         },
     )?;
     Ok(RobustProblem {
         built,
         method,
         robust,
-        plans,
+        attached,
         convention,
-        gnc_weights: None,
     })
 }
 
+/// The method of an edge the file tags robust; a file's switch variable (with its value and
+/// prior) is added the first time an edge names it, on an allocated key.
 fn tagged(
     graph: &PoseGraph,
     problem: &mut Problem,
-    edge: &Edge,
     tag: RobustTag,
-    added: &mut BTreeSet<u64>,
-) -> Result<Plan, SlamError> {
+    added: &mut BTreeMap<u64, Key>,
+) -> Result<Robustify, SlamError> {
     match tag {
         RobustTag::Switchable { switch } => {
-            let s = graph
-                .switches
-                .get(&switch)
-                .ok_or_else(|| SlamError::Graph {
-                    message: format!("line {}: switch {switch} is not defined", edge.line),
-                })?;
-            let key = switch_key(switch);
             let function = SwitchFunction::Linear;
-            if added.insert(switch) {
-                problem.add_variable(key, function.variable(s.value));
-                if let Some((mean, information)) = s.prior {
-                    let (prior, noise) = function.prior(key, mean, 1.0 / information.sqrt())?;
-                    problem.add_factor(prior, noise)?;
+            let key = match added.get(&switch) {
+                Some(key) => *key,
+                None => {
+                    let s = graph
+                        .switches
+                        .get(&switch)
+                        .ok_or(RobustError::UndefinedSwitch(switch))?;
+                    let prior = s
+                        .prior
+                        .map(|(mean, information)| (mean, 1.0 / information.sqrt()));
+                    let key = add_switch(problem, function, s.value, prior)?.key;
+                    added.insert(switch, key);
+                    key
                 }
-            }
-            Ok(Plan::Switch(key, function))
-        }
-        RobustTag::MaxMixture { weight } => Ok(Plan::MaxMixture(vec![(1.0, 1.0), (1.0, weight)])),
-    }
-}
-
-fn planned(
-    problem: &mut Problem,
-    method: RobustMethod,
-    index: u64,
-    dim: usize,
-) -> Result<Plan, SlamError> {
-    let kernel = |k: Arc<dyn RobustKernel>| Ok(Plan::Kernel(k));
-    match method {
-        RobustMethod::None => Err(SlamError::Graph {
-            message: "no robust method to plan".into(),
-        }),
-        RobustMethod::Huber(k) => kernel(Arc::new(Huber { k })),
-        RobustMethod::Cauchy(k) => kernel(Arc::new(Cauchy { k })),
-        RobustMethod::GemanMcClure(k) => kernel(Arc::new(GemanMcClure { k })),
-        RobustMethod::Tukey(k) => kernel(Arc::new(Tukey { k })),
-        RobustMethod::Dcs(phi) => kernel(Arc::new(Dcs { phi })),
-        RobustMethod::Auto => kernel(Arc::new(Dcs { phi: 1.0 })),
-        RobustMethod::Switchable(_) | RobustMethod::SwitchableSigmoid => {
-            let (function, sigma) = match method {
-                RobustMethod::Switchable(sigma) => (SwitchFunction::Linear, sigma),
-                _ => (
-                    SwitchFunction::Sigmoid,
-                    SwitchFunction::Sigmoid.prior_sigma(),
-                ),
             };
-            let key = switch_key(index);
-            problem.add_variable(key, function.variable(function.initial()));
-            let (prior, noise) = function.prior(key, function.initial(), sigma)?;
-            problem.add_factor(prior, noise)?;
-            Ok(Plan::Switch(key, function))
+            Ok(Robustify::on_switch(key, function))
         }
-        RobustMethod::Dce => {
-            let key = covariance_key(index);
-            problem.add_variable(key, covariance_variable(dim));
-            Ok(Plan::Dce(key))
-        }
-        RobustMethod::ClosedFormDce => Ok(Plan::ClosedFormDce),
-        RobustMethod::MaxMixture { weight, scale } => {
-            Ok(Plan::MaxMixture(vec![(1.0 - weight, 1.0), (weight, scale)]))
-        }
-        RobustMethod::GncTls(_) | RobustMethod::GncGm(_) => Ok(Plan::Gnc),
+        RobustTag::MaxMixture { weight } => Ok(Robustify::MaxMixture(vec![
+            Mixand {
+                weight: 1.0,
+                information_scale: 1.0,
+            },
+            Mixand {
+                weight: 1.0,
+                information_scale: weight,
+            },
+        ])),
     }
-}
-
-fn mixture(
-    factor: Box<dyn Factor>,
-    noise: &NoiseModel,
-    components: &[(f64, f64)],
-) -> Result<MaxMixture<Box<dyn Factor>>, SlamError> {
-    let components = components
-        .iter()
-        .map(|&(weight, scale)| {
-            Ok(Component {
-                weight,
-                noise: NoiseModel::from_information(noise.information() * scale)?,
-            })
-        })
-        .collect::<Result<Vec<_>, SlamError>>()?;
-    Ok(MaxMixture::new(factor, components)?)
-}
-
-fn add(
-    problem: &mut Problem,
-    plan: &Plan,
-    factor: Box<dyn Factor>,
-    noise: NoiseModel,
-) -> Result<FactorId, SlamError> {
-    Ok(match plan {
-        Plan::Kernel(k) => problem.add_entry(factor, noise, Some(k.clone()))?,
-        Plan::Switch(key, function) => problem.add_entry(
-            Box::new(Switchable::new(factor, *key, *function)),
-            noise,
-            None,
-        )?,
-        Plan::Dce(key) => {
-            let f = Dce::new(factor, noise, *key)?;
-            let unit = f.unit_noise();
-            problem.add_entry(Box::new(f), unit, None)?
-        }
-        Plan::ClosedFormDce => {
-            let f = ClosedFormDce::new(factor, noise)?;
-            let unit = f.unit_noise();
-            problem.add_entry(Box::new(f), unit, None)?
-        }
-        Plan::MaxMixture(components) => {
-            let f = mixture(factor, &noise, components)?;
-            let unit = f.unit_noise();
-            problem.add_entry(Box::new(f), unit, None)?
-        }
-        Plan::Gnc => problem.add_entry(factor, noise, None)?,
-    })
 }
 
 impl RobustProblem {
@@ -420,72 +170,29 @@ impl RobustProblem {
         &mut self,
         mut solve: impl FnMut(&mut Problem) -> Result<Summary, sextant_core::Error>,
     ) -> Result<Vec<Summary>, SlamError> {
-        let (loss, threshold) = match self.method {
-            RobustMethod::GncTls(t) => (GncLoss::TruncatedLeastSquares, t),
-            RobustMethod::GncGm(t) => (GncLoss::GemanMcClure, t),
-            _ => return Ok(vec![solve(&mut self.built.problem)?]),
+        let Some(options) = self.method.gnc_options() else {
+            return Ok(vec![solve(&mut self.built.problem)?]);
         };
-        let ids: Vec<FactorId> = self.robust.iter().map(|(id, _)| *id).collect();
-        let gnc = Gnc::new(GncOptions {
-            loss,
-            threshold,
-            ..Default::default()
-        });
-        let summary = gnc.optimize(&mut self.built.problem, &ids, &mut solve)?;
-        self.gnc_weights = Some(summary.weights.iter().map(|(_, w)| *w).collect());
-        Ok(summary.solves)
+        let mut gnc = Gnc::attached((), &self.attached, options)?;
+        let report = gnc.optimize_with(&mut self.built.problem, &mut solve)?;
+        Ok(report.solves.clone())
+    }
+
+    /// The handle of each robust edge, in the order of [`robust`](Self::robust).
+    pub fn attached(&self) -> &[Attached] {
+        &self.attached
     }
 
     /// The scale of each robust edge at the current values (see the [module docs](self)), as
-    /// (edge index, scale).
-    pub fn scales(&self, graph: &PoseGraph) -> Result<Vec<(usize, f64)>, SlamError> {
+    /// (edge index, scale). The graph is not needed any more; it stays in the signature for
+    /// the callers that pass it.
+    pub fn scales(&self, _graph: &PoseGraph) -> Result<Vec<(usize, f64)>, SlamError> {
         let problem = &self.built.problem;
-        let norms: HashMap<FactorId, f64> = problem.squared_norms()?.into_iter().collect();
-        let values = problem.values();
-        let mut out = Vec::with_capacity(self.robust.len());
-        for (k, (&(id, index), plan)) in self.robust.iter().zip(&self.plans).enumerate() {
-            let edge = &graph.edges[index];
-            let vars = |f: &dyn Factor| {
-                f.keys()
-                    .iter()
-                    .map(|key| values.get_dyn(*key))
-                    .collect::<Result<Vec<_>, _>>()
-            };
-            let scale = match plan {
-                Plan::Kernel(kernel) => {
-                    let s = norms.get(&id).copied().unwrap_or(0.0);
-                    kernel.evaluate(s)[1].max(0.0).sqrt()
-                }
-                Plan::Switch(key, function) => {
-                    function
-                        .apply(values.get::<nalgebra::Vector1<f64>>(*key)?.x)
-                        .0
-                }
-                Plan::Dce(key) => covariance::scale(values.get::<DVector<f64>>(*key)?.as_slice()),
-                Plan::ClosedFormDce => {
-                    let f = ClosedFormDce::new(
-                        edge_factor(edge, self.convention),
-                        edge_noise(edge, "")?,
-                    )?;
-                    f.scale(&vars(&f)?)?
-                }
-                Plan::MaxMixture(components) => {
-                    let f = mixture(
-                        edge_factor(edge, self.convention),
-                        &edge_noise(edge, "")?,
-                        components,
-                    )?;
-                    if f.active(&vars(&f)?)? == 0 { 1.0 } else { 0.0 }
-                }
-                Plan::Gnc => self
-                    .gnc_weights
-                    .as_ref()
-                    .and_then(|w| w.get(k))
-                    .map_or(1.0, |w| w.sqrt()),
-            };
-            out.push((index, scale));
-        }
-        Ok(out)
+        self.robust
+            .iter()
+            .zip(&self.attached)
+            .map(|(&(_, index), a)| Ok((index, a.scale(problem)?)))
+            .collect()
     }
 
     /// The edges rejected: scale below 0.5, in edge order.
@@ -493,7 +200,7 @@ impl RobustProblem {
         Ok(self
             .scales(graph)?
             .into_iter()
-            .filter(|(_, s)| *s < 0.5)
+            .filter(|(_, s)| *s < sextant_robust::REJECTED_BELOW)
             .map(|(i, _)| i)
             .collect())
     }
@@ -645,9 +352,9 @@ fn refit(
             convention,
             path,
             RobustMethod::Auto,
-            |_, index, _, _| {
+            |_, index, _| {
                 Ok(robust.contains(&index).then(|| {
-                    Plan::Kernel(Arc::new(Scaled {
+                    Robustify::Kernel(Arc::new(Scaled {
                         weight: if inlier[index] { 1.0 } else { 0.0 },
                     }))
                 }))
@@ -745,41 +452,6 @@ pub fn precision_recall(rejected: &[usize], outliers: &[usize]) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn method_syntax_round_trips() {
-        for text in [
-            "none",
-            "huber:1.5",
-            "cauchy:2",
-            "gm:1",
-            "tukey:4.685",
-            "dcs:1",
-            "sc:1",
-            "sc-sigmoid",
-            "dce",
-            "cdce",
-            "maxmix:0.01:0.0001",
-            "gnc-tls",
-            "gnc-gm",
-        ] {
-            let m: RobustMethod = text.parse().unwrap();
-            assert_eq!(m.to_string().parse::<RobustMethod>().unwrap(), m, "{text}");
-        }
-        assert_eq!(
-            "sc".parse::<RobustMethod>().unwrap(),
-            RobustMethod::Switchable(1.0)
-        );
-        assert_eq!(
-            "dcs".parse::<RobustMethod>().unwrap(),
-            RobustMethod::Dcs(1.0)
-        );
-        for bad in [
-            "huber", "huber:-1", "huber:x", "maxmix:2", "dce:3", "magic", "gm:1:2",
-        ] {
-            assert!(bad.parse::<RobustMethod>().is_err(), "{bad}");
-        }
-    }
 
     #[test]
     fn precision_and_recall() {

@@ -84,7 +84,6 @@ use sextant_core::Optimizer as _;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Instant;
 
 use clap::{Parser, ValueEnum};
@@ -94,7 +93,7 @@ use sextant_core::{
 };
 use sextant_factors::{Between, LogChart, Prior, Range};
 use sextant_manifolds::{LieGroup, Real, Se2, Se3};
-use sextant_robust::{ClosedFormDce, Dce, Dcs, SwitchFunction, Switchable, covariance_variable};
+use sextant_robust::{Robustify, SwitchFunction, attach};
 use sextant_slam::io::librsf::{LibRsfData, Odometry2, read_librsf};
 use sextant_slam::io::{se2_to_se3, write_atomically};
 use sextant_slam::metrics::{Alignment, evaluate};
@@ -176,6 +175,18 @@ enum Model {
 }
 
 impl Model {
+    /// What the model attaches to a range or loop factor; `None` for plain least squares.
+    /// SC is the paper's: linear switch, initial value 1, prior mean 1, σ 1.
+    fn robustify(self) -> Option<Robustify> {
+        match self {
+            Model::Gaussian => None,
+            Model::Dce => Some(Robustify::dce()),
+            Model::Cdce => Some(Robustify::ClosedFormDce),
+            Model::Sc => Some(Robustify::switchable(SwitchFunction::Linear)),
+            Model::Dcs => Some(Robustify::dcs(1.0)),
+        }
+    }
+
     fn name(self) -> &'static str {
         match self {
             Model::Gaussian => "Gaussian",
@@ -305,41 +316,19 @@ impl Timeline {
     }
 }
 
-/// Adds `factor` with minimum noise `noise` under the error model `model`; `index` names its
-/// switch or covariance variable.
+/// Adds `factor` with minimum noise `noise` under the error model `model`.
 fn add_with_model<F: Factor + 'static>(
     problem: &mut Problem,
     factor: F,
     noise: NoiseModel,
     model: Model,
-    index: u64,
 ) -> Result<()> {
-    match model {
-        Model::Gaussian => {
+    match model.robustify() {
+        None => {
             problem.add_factor(factor, noise)?;
         }
-        Model::Dcs => {
-            problem.add_robust_factor(factor, noise, Arc::new(Dcs { phi: 1.0 }))?;
-        }
-        Model::Cdce => {
-            let f = ClosedFormDce::new(factor, noise)?;
-            let unit = f.unit_noise();
-            problem.add_factor(f, unit)?;
-        }
-        Model::Dce => {
-            let c = Key::new('c', index);
-            problem.add_variable(c, covariance_variable(noise.dim()));
-            let f = Dce::new(factor, noise, c)?;
-            let unit = f.unit_noise();
-            problem.add_factor(f, unit)?;
-        }
-        Model::Sc => {
-            let s = Key::new('s', index);
-            let function = SwitchFunction::Linear;
-            problem.add_variable(s, function.variable(1.0));
-            let (prior, prior_noise) = function.prior(s, 1.0, 1.0)?;
-            problem.add_factor(prior, prior_noise)?;
-            problem.add_factor(Switchable::new(factor, s, function), noise)?;
+        Some(method) => {
+            attach(problem, &method, Box::new(factor), noise)?;
         }
     }
     Ok(())
@@ -618,13 +607,13 @@ fn ranging(args: &Args, noise: &str, notes: &mut String) -> Result<Vec<Row>> {
             problem.add_variable(key, m);
             problem.set_constant(key, true)?;
         }
-        for (i, (k, r)) in ranges.iter().enumerate() {
+        for (k, r) in &ranges {
             let factor = AutoDiff::new(
                 [x(*k), Key::new('l', r.module_id)],
                 Range::<Se2>::new(r.range),
             );
             let noise = NoiseModel::isotropic(1, r.variance.sqrt())?;
-            add_with_model(&mut problem, factor, noise, model, i as u64)?;
+            add_with_model(&mut problem, factor, noise, model)?;
         }
         Ok(problem)
     };
@@ -653,14 +642,13 @@ fn slam_problem(
         Prior::new(x(0), Se2::identity()),
         NoiseModel::from_sigmas(&[1e-3, 1e-3, 1e-3])?,
     )?;
-    for (i, &(a, b)) in loops.iter().enumerate() {
+    for &(a, b) in loops {
         let factor = AutoDiff::new([x(a), x(b)], SamePosition);
         add_with_model(
             &mut problem,
             factor,
             NoiseModel::isotropic(2, sigma)?,
             model,
-            i as u64,
         )?;
     }
     Ok(problem)
