@@ -5,7 +5,7 @@ use std::fmt;
 use std::str::FromStr;
 use std::sync::Arc;
 
-use crate::attach::{Mixand, Robustify, Switch};
+use crate::attach::{Robustify, Switch};
 use crate::{Cauchy, Dcs, GemanMcClure, GncLoss, GncOptions, Huber, SwitchFunction, Tukey};
 
 /// A robust method, as `sextant optimize --robust` names it.
@@ -169,16 +169,7 @@ impl RobustMethod {
             }),
             Self::Dce => Some(Robustify::dce()),
             Self::ClosedFormDce => Some(Robustify::ClosedFormDce),
-            Self::MaxMixture { weight, scale } => Some(Robustify::MaxMixture(vec![
-                Mixand {
-                    weight: 1.0 - weight,
-                    information_scale: 1.0,
-                },
-                Mixand {
-                    weight,
-                    information_scale: scale,
-                },
-            ])),
+            Self::MaxMixture { weight, scale } => Some(Robustify::null_hypothesis(weight, scale)),
             Self::GncTls(_) | Self::GncGm(_) => Some(Robustify::Gnc),
         }
     }
