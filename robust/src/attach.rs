@@ -263,6 +263,12 @@ enum Verdict {
 
 /// A factor made robust by [`attach`]: its id, the auxiliary variables and prior added for
 /// it, and its verdict.
+///
+/// The verdict is one scale per factor, the factor by which the method ended up multiplying
+/// its whitened residual: √ρ′(s) for a kernel (the DCS scale s of Agarwal et al. for
+/// [`Dcs`]), ψ(s) for a switch, exp(−w̄/2) for an estimated covariance (w̄ the mean
+/// log-covariance in whitened coordinates), √w for a GNC weight, 1 or 0 for the winning
+/// max-mixture component. The factor is rejected when it is below [`REJECTED_BELOW`].
 #[derive(Clone, Debug)]
 pub struct Attached {
     id: FactorId,
@@ -301,7 +307,7 @@ impl Attached {
     }
 
     /// The factor by which the method multiplies the factor's whitened residual at the
-    /// problem's current values (see the [module docs](self)); 1 for a GNC factor before its
+    /// problem's current values (see [`Attached`]); 1 for a GNC factor before its
     /// [`Gnc`](crate::Gnc) has run.
     ///
     /// # Errors

@@ -260,8 +260,8 @@ impl<F: Factor> Factor for Dce<F> {
 }
 
 /// The whitened Cholesky factor K of a full covariance variable `p` of a residual of
-/// dimension `n`: C = R⁻¹ K Kᵀ R⁻ᵀ, K lower-triangular with Kᵢᵢ = exp(vᵢ²/2) (vᵢ = p[i]) and
-/// the entries below the diagonal p[n..] row by row.
+/// dimension `n`: C = R⁻¹ K Kᵀ R⁻ᵀ, K lower-triangular with Kᵢᵢ = exp(vᵢ²/2) (vᵢ = `p[i]`) and
+/// the entries below the diagonal `p[n..]` row by row.
 pub fn full_factor(p: &[f64], n: usize) -> DMatrix<f64> {
     let mut k = DMatrix::zeros(n, n);
     let mut next = n;
