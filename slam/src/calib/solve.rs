@@ -17,14 +17,15 @@
 
 use sextant_core::Optimizer as _;
 use std::collections::BTreeMap;
-use std::sync::Arc;
 
 use nalgebra::{DVector, Vector3};
 use sextant_core::{
-    Factor, FactorId, Key, LevenbergMarquardt, Marginals, NoiseModel, Options, Problem, Summary,
+    Factor, Key, LevenbergMarquardt, Marginals, NoiseModel, Options, Problem, Summary,
 };
 use sextant_manifolds::{LieGroup, Se2, Se3, So3};
-use sextant_robust::{Dce, Dcs, SwitchFunction, Switchable, covariance, covariance_variable};
+use sextant_robust::{
+    Attached, CovarianceForm, Robustify, SwitchFunction, attach as robust_attach, covariance,
+};
 
 use super::CalibrationError;
 use super::dataset::{Dataset, Row, SensorSpec};
@@ -482,7 +483,8 @@ struct Built {
     problem: Problem,
     layout: Layout,
     covs: Vec<(usize, Key, NoiseModel)>,
-    loop_ids: Vec<(usize, FactorId, Option<Key>)>,
+    /// The robust loop closures: row index and handle.
+    loop_ids: Vec<(usize, Attached)>,
 }
 
 /// Builds and solves `data` in the formulation `opts` asks for.
@@ -615,12 +617,11 @@ fn add_sensor(
         full_covariance: opts.full_covariance,
         nominal: &nominal,
         minimum: &minimum,
-        dim: spec.sigma.len(),
     };
     for (ri, row) in rows.iter().enumerate() {
         let f = row_factor(data, si, row, &built.layout);
-        if let Some((id, key)) = attach(&mut built.problem, f, &attachment)? {
-            built.loop_ids.push((ri, id, key));
+        if let Some(handle) = attach(&mut built.problem, f, &attachment)? {
+            built.loop_ids.push((ri, handle));
         }
     }
     Ok(())
@@ -658,60 +659,42 @@ struct Attachment<'a> {
     full_covariance: bool,
     nominal: &'a NoiseModel,
     minimum: &'a NoiseModel,
-    /// The residual's dimension.
-    dim: usize,
 }
 
 /// Adds the factor `f` as `how` says: weighted by the nominal σ, under the sensor's
-/// covariance variable, or under a robust loop treatment; for the latter, the factor's id and
-/// its auxiliary variable (if any) to read the verdict back.
+/// covariance variable, or under a robust loop treatment; for the latter, its handle to read
+/// the verdict back.
 fn attach(
     problem: &mut Problem,
     f: Box<dyn Factor>,
     how: &Attachment<'_>,
-) -> Result<Option<(FactorId, Option<Key>)>, SlamError> {
-    let tracked = match (how.treatment, how.shared) {
-        (LoopTreatment::AsFormulation, Some(shared)) if how.full_covariance => {
-            let d = sextant_robust::FullDce::new(f, how.minimum.clone(), shared)?;
-            let unit = d.unit_noise();
-            problem.add_entry(Box::new(d), unit, None)?;
-            None
-        }
+) -> Result<Option<Attached>, SlamError> {
+    let (method, noise) = match (how.treatment, how.shared) {
         (LoopTreatment::AsFormulation, Some(shared)) => {
-            let d = Dce::new(f, how.minimum.clone(), shared)?;
-            let unit = d.unit_noise();
-            problem.add_entry(Box::new(d), unit, None)?;
-            None
+            let form = if how.full_covariance {
+                CovarianceForm::Full
+            } else {
+                CovarianceForm::Diagonal
+            };
+            let dce = Robustify::Dce {
+                form,
+                covariance: Some(shared),
+            };
+            robust_attach(problem, &dce, f, how.minimum.clone())?;
+            return Ok(None);
         }
         (LoopTreatment::AsFormulation, None) => {
             problem.add_entry(f, how.nominal.clone(), None)?;
-            None
+            return Ok(None);
         }
-        (LoopTreatment::CovariancePerLoop, _) => {
-            let key = problem.allocate_keys(1).key(0);
-            problem.add_variable(key, covariance_variable(how.dim));
-            let d = Dce::new(f, how.minimum.clone(), key)?;
-            let unit = d.unit_noise();
-            let id = problem.add_entry(Box::new(d), unit, None)?;
-            Some((id, Some(key)))
-        }
+        (LoopTreatment::CovariancePerLoop, _) => (Robustify::dce(), how.minimum),
+        // the linear switch, initial value 1 and prior σ 1 (Sünderhauf & Protzel 2012)
         (LoopTreatment::Switchable, _) => {
-            let key = problem.allocate_keys(1).key(0);
-            let function = SwitchFunction::Linear;
-            problem.add_variable(key, function.variable(1.0));
-            let (prior, n) = function.prior(key, 1.0, 1.0)?;
-            problem.add_factor(prior, n)?;
-            let switchable = Box::new(Switchable::new(f, key, function));
-            let id = problem.add_entry(switchable, how.nominal.clone(), None)?;
-            Some((id, Some(key)))
+            (Robustify::switchable(SwitchFunction::Linear), how.nominal)
         }
-        (LoopTreatment::Dcs, _) => {
-            let dcs = Some(Arc::new(Dcs { phi: 1.0 }) as _);
-            let id = problem.add_entry(f, how.nominal.clone(), dcs)?;
-            Some((id, None))
-        }
+        (LoopTreatment::Dcs, _) => (Robustify::dcs(1.0), how.nominal),
     };
-    Ok(tracked)
+    Ok(Some(robust_attach(problem, &method, f, noise.clone())?))
 }
 
 fn report(
@@ -733,7 +716,7 @@ fn report(
     let covariances = covariance_estimates(data, opts, built)?;
     let poses = solved_poses(data, problem)?;
     let (ate_rmse, rpe_rmse) = accuracy(data, &poses)?;
-    let rejected_loops = rejected_loops(opts, built)?;
+    let rejected_loops = rejected_loops(built)?;
     Ok(Calibrated {
         formulation: opts.formulation,
         parameters,
@@ -843,20 +826,11 @@ fn accuracy(data: &Dataset, poses: &[(u64, Se3)]) -> Result<(Option<f64>, Option
 }
 
 /// The loop-closure rows judged false (scale < 0.5) under a robust loop treatment.
-fn rejected_loops(opts: &CalibrateOptions, built: &Built) -> Result<Vec<usize>, SlamError> {
-    let (problem, values) = (&built.problem, built.problem.values());
-    let norms: BTreeMap<FactorId, f64> = problem.squared_norms()?.into_iter().collect();
+fn rejected_loops(built: &Built) -> Result<Vec<usize>, SlamError> {
     let mut rejected = Vec::new();
-    for &(ri, id, key) in &built.loop_ids {
-        let scale = match (opts.loops, key) {
-            (LoopTreatment::Switchable, Some(k)) => values.get::<nalgebra::Vector1<f64>>(k)?.x,
-            (LoopTreatment::CovariancePerLoop, Some(k)) => {
-                covariance::scale(values.get::<DVector<f64>>(k)?.as_slice())
-            }
-            _ => Dcs { phi: 1.0 }.scale(norms.get(&id).copied().unwrap_or(0.0)),
-        };
-        if scale < 0.5 {
-            rejected.push(ri);
+    for (ri, loop_closure) in &built.loop_ids {
+        if loop_closure.rejected(&built.problem)? {
+            rejected.push(*ri);
         }
     }
     Ok(rejected)
