@@ -10,6 +10,7 @@
 //! | [`So2`], [`Se2`], [`So3`], [`Se3`] | the rotation and rigid-motion groups |
 //! | `SVector<T, N>`, `DVector<T>` | Rⁿ (static: a Lie group; dynamic: a manifold) |
 //! | [`Real`] | the scalar bound generic code writes: `T: Real` |
+//! | `testing` (feature `testing`) | a test kit: group axioms and Jacobians against numeric and dual differentiation |
 //!
 //! Conventions (Solà, Deray & Atchuthan 2018, "A micro Lie theory for state estimation in
 //! robotics"): right perturbations, x ⊕ τ = x ∘ Exp(τ) and y ⊖ x = Log(x⁻¹ ∘ y); tangent
@@ -32,6 +33,8 @@ mod se2;
 mod se3;
 mod so2;
 mod so3;
+#[cfg(feature = "testing")]
+pub mod testing;
 
 pub use lie::LieGroup;
 pub use manifold::{Manifold, TangentVector};
