@@ -34,7 +34,7 @@ use sextant_manifolds::{Manifold, Real};
 use crate::error::Error;
 use crate::factor::{Factor, short_type_name};
 use crate::key::Key;
-use crate::values::{Variable, downcast};
+use crate::values::{Values, Variable, downcast};
 
 /// The dual number the Jacobian of a residual over `N` tangent coordinates is taken with.
 pub type Dual<const N: usize> = DualSVec64<N>;
@@ -45,6 +45,11 @@ pub trait VarTuple: Clone + Send + Sync + 'static {
     type Alias<T: Real>;
     /// How many variables.
     const LEN: usize;
+    /// The sum of the tangent dimensions when every variable's is known at compile time
+    /// ([`Manifold::DIM`]), `None` when one is dynamic.
+    const DIM: Option<usize> = None;
+    /// The sum of the tangent dimensions known at compile time (the static variables').
+    const KNOWN_DIM: usize = 0;
     /// The variables, downcast from trait objects (an error names a wrong type).
     fn fetch(keys: &[Key], vars: &[&dyn Variable]) -> Result<Self, Error>;
     /// The sum of the tangent dimensions.
@@ -66,11 +71,38 @@ fn lane<const N: usize>(re: f64, start: usize, row: &[f64]) -> Dual<N> {
     Dual::new(re, num_dual::Derivative::some(eps))
 }
 
+/// The sum of `dims`, `None` if one is `None`.
+const fn sum_dims(dims: &[Option<usize>]) -> Option<usize> {
+    let (mut i, mut sum) = (0, 0);
+    while i < dims.len() {
+        match dims[i] {
+            Some(d) => sum += d,
+            None => return None,
+        }
+        i += 1;
+    }
+    Some(sum)
+}
+
+/// The sum of the `Some` entries of `dims`.
+const fn known_dims(dims: &[Option<usize>]) -> usize {
+    let (mut i, mut sum) = (0, 0);
+    while i < dims.len() {
+        if let Some(d) = dims[i] {
+            sum += d;
+        }
+        i += 1;
+    }
+    sum
+}
+
 macro_rules! var_tuple {
     ($len:literal; $($T:ident $i:tt),+) => {
         impl<$($T: Manifold<Scalar = f64>),+> VarTuple for ($($T,)+) {
             type Alias<U: Real> = ($($T::Alias<U>,)+);
             const LEN: usize = $len;
+            const DIM: Option<usize> = sum_dims(&[$(<$T as Manifold>::DIM),+]);
+            const KNOWN_DIM: usize = known_dims(&[$(<$T as Manifold>::DIM),+]);
             fn fetch(keys: &[Key], vars: &[&dyn Variable]) -> Result<Self, Error> {
                 Ok(($(downcast::<$T>(keys[$i], vars[$i])?.clone(),)+))
             }
@@ -140,6 +172,30 @@ pub trait Residual<const IN: usize, const OUT: usize>: Send + Sync + 'static {
 
 /// A [`Residual`] bound to its keys: a [`Factor`] whose Jacobian comes from
 /// [`Residual::analytic`] or, failing that, from dual numbers.
+///
+/// # Size errors
+/// `IN` must be the sum of the variables' tangent dimensions. When every variable type has a
+/// static dimension, [`AutoDiff::new`] checks it at compile time: a `Residual<2, 1>` over an
+/// `Se2` (3 tangent coordinates) does not build (error E0080, "IN differs from ...").
+///
+/// ```compile_fail,E0080
+/// use nalgebra::SVector;
+/// use sextant_core::{AutoDiff, Residual, symbols::X};
+/// use sextant_manifolds::{Real, Se2};
+///
+/// struct Heading;
+/// impl Residual<2, 1> for Heading {
+///     type Vars = (Se2,);
+///     fn residual<T: Real>(&self, (x,): (Se2<T>,)) -> SVector<T, 1> {
+///         SVector::from([x.angle()])
+///     }
+/// }
+/// let factor = AutoDiff::new([X(0)], Heading);
+/// ```
+///
+/// With a dynamic variable (`DVector`) the sizes are known only from the values:
+/// [`AutoDiff::try_new`] checks them there and returns [`Error::FactorDimension`]; otherwise
+/// the first linearisation does.
 pub struct AutoDiff<R, const IN: usize, const OUT: usize> {
     keys: Vec<Key>,
     residual: R,
@@ -147,11 +203,29 @@ pub struct AutoDiff<R, const IN: usize, const OUT: usize> {
 }
 
 impl<R: Residual<IN, OUT>, const IN: usize, const OUT: usize> AutoDiff<R, IN, OUT> {
+    /// Evaluated (at compile time) by every constructor: `IN` equals the variables' tangent
+    /// dimensions when they are all static, and is at least the static ones' sum otherwise.
+    const SIZES_MATCH: () = match <R::Vars as VarTuple>::DIM {
+        Some(dim) => assert!(
+            dim == IN,
+            "Residual<IN, OUT>: IN differs from the sum of the variables' tangent dimensions"
+        ),
+        None => assert!(
+            <R::Vars as VarTuple>::KNOWN_DIM <= IN,
+            "Residual<IN, OUT>: IN is below the sum of the static variables' tangent dimensions"
+        ),
+    };
+
     /// The factor `residual` on the variables `keys` (one per element of `R::Vars`).
+    ///
+    /// Fails to compile when the variables' tangent dimensions are static and do not add up
+    /// to `IN` (see [Size errors](AutoDiff#size-errors)).
     ///
     /// # Panics
     /// When the number of keys differs from the number of variable types.
     pub fn new(keys: impl Into<Vec<Key>>, residual: R) -> Self {
+        #[allow(clippy::let_unit_value)] // forces the compile-time check
+        let () = Self::SIZES_MATCH;
         let keys = keys.into();
         assert_eq!(
             keys.len(),
@@ -165,6 +239,42 @@ impl<R: Residual<IN, OUT>, const IN: usize, const OUT: usize> AutoDiff<R, IN, OU
             residual,
             _dims: PhantomData,
         }
+    }
+
+    /// [`new`](AutoDiff::new) with the sizes checked against `values` instead of a panic:
+    /// the keys must be as many as the variable types, name variables of those types in
+    /// `values`, and their tangent dimensions (dynamic ones included) must add up to `IN`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidKeys`] for a wrong number of keys, [`Error::MissingKey`] or
+    /// [`Error::WrongType`] for a variable that is not in `values` as its type, and
+    /// [`Error::FactorDimension`] when the dimensions do not add up to `IN`.
+    pub fn try_new(keys: impl Into<Vec<Key>>, residual: R, values: &Values) -> Result<Self, Error> {
+        #[allow(clippy::let_unit_value)] // forces the compile-time check
+        let () = Self::SIZES_MATCH;
+        let keys = keys.into();
+        let name = || short_type_name(core::any::type_name::<R>());
+        if keys.len() != R::Vars::LEN {
+            return Err(Error::InvalidKeys {
+                factor: name(),
+                keys,
+            });
+        }
+        let vars = crate::numeric::gather(&keys, values)?;
+        let found = R::Vars::fetch(&keys, &vars)?.total_dim();
+        if found != IN {
+            return Err(Error::FactorDimension {
+                factor: name(),
+                keys,
+                expected: IN,
+                found,
+            });
+        }
+        Ok(Self {
+            keys,
+            residual,
+            _dims: PhantomData,
+        })
     }
 
     /// The wrapped residual.

@@ -20,6 +20,8 @@
 //! | [`linear`] | [`LinearSolver`](linear::LinearSolver) and the sparse and dense solvers |
 //! | [`Marginals`] | marginal covariances from the factorisation |
 //! | [`check_jacobians`], [`NumericDiff`] | Jacobian debugging aids |
+//! | [`prelude`] | what a program needs in one `use` (nalgebra, the groups, the traits, the main types) |
+//! | `testing` (feature `testing`) | test kits: factor Jacobians against numeric differences, and `sextant_manifolds::testing` |
 //!
 //! [`Manifold`]: sextant_manifolds::Manifold
 
@@ -36,6 +38,14 @@ mod optimizer;
 mod problem;
 mod robust;
 mod values;
+
+pub mod prelude;
+#[cfg(feature = "testing")]
+pub mod testing;
+
+/// nalgebra, the linear algebra every value, residual and Jacobian here is written in: the
+/// version sextant is built with, so that a program need not pin its own.
+pub use nalgebra;
 
 pub use autodiff::{AutoDiff, Dual, Residual, VarTuple};
 pub use error::Error;

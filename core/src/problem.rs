@@ -241,6 +241,11 @@ impl Problem {
         self.entry(id).map(|e| e.factor.as_ref())
     }
 
+    /// The robust kernel of factor `id`, if it has one (`None` also for a missing factor).
+    pub fn kernel(&self, id: FactorId) -> Option<&Arc<dyn RobustKernel>> {
+        self.entry(id).and_then(|e| e.kernel.as_ref())
+    }
+
     /// The noise model of factor `id`.
     pub fn noise(&self, id: FactorId) -> Option<&NoiseModel> {
         self.entry(id).map(|e| &e.noise)
@@ -304,6 +309,53 @@ impl Problem {
             out.push((FactorId(i), r.iter().map(|v| v * v).sum()));
         }
         Ok(out)
+    }
+
+    /// Each factor's kernel weight ρ′(sᵢ) at the current values, sᵢ = ‖Rᵢ rᵢ‖² (see
+    /// [`squared_norms`](Problem::squared_norms)): the factor by which its information is
+    /// scaled in the reweighted system, 1 for a factor without a kernel, near 0 for one the
+    /// kernel treats as an outlier. In the units of the kernel's parameter, a factor is
+    /// down-weighted once √sᵢ passes the kernel's width.
+    ///
+    /// ```
+    /// # use sextant_core::{Problem, NoiseModel, AutoDiff, Residual, RobustKernel, symbols::X};
+    /// # use sextant_manifolds::Real;
+    /// # use nalgebra::{SVector, Vector1};
+    /// # use std::sync::Arc;
+    /// # struct At(f64);
+    /// # impl Residual<1, 1> for At {
+    /// #     type Vars = (Vector1<f64>,);
+    /// #     fn residual<T: Real>(&self, (x,): (Vector1<T>,)) -> SVector<T, 1> {
+    /// #         SVector::from([x.x - sextant_manifolds::lit(self.0)])
+    /// #     }
+    /// # }
+    /// /// ρ(s) = ln(1 + s), ρ′(s) = 1/(1 + s)
+    /// #[derive(Debug)]
+    /// struct Cauchy;
+    /// impl RobustKernel for Cauchy {
+    ///     fn evaluate(&self, s: f64) -> [f64; 3] {
+    ///         [(1.0 + s).ln(), 1.0 / (1.0 + s), -1.0 / ((1.0 + s) * (1.0 + s))]
+    ///     }
+    /// }
+    /// let mut problem = Problem::new();
+    /// problem.add_variable(X(0), Vector1::new(0.0));
+    /// let plain = problem.add_factor(AutoDiff::new([X(0)], At(0.0)), NoiseModel::unit(1)).unwrap();
+    /// let robust = problem
+    ///     .add_robust_factor(AutoDiff::new([X(0)], At(3.0)), NoiseModel::unit(1), Arc::new(Cauchy))
+    ///     .unwrap();
+    /// let weights = problem.kernel_weights().unwrap();
+    /// assert_eq!(weights, vec![(plain, 1.0), (robust, 0.1)]);
+    /// assert!(problem.kernel(robust).is_some() && problem.kernel(plain).is_none());
+    /// ```
+    pub fn kernel_weights(&self) -> Result<Vec<(FactorId, f64)>, Error> {
+        let norms = self.squared_norms()?;
+        Ok(norms
+            .into_iter()
+            .map(|(id, s)| {
+                let weight = self.kernel(id).map_or(1.0, |k| k.evaluate(s)[1]);
+                (id, weight)
+            })
+            .collect())
     }
 
     /// The block index of each of `keys` in the linear systems the optimisers solve (the

@@ -25,10 +25,15 @@ pub enum RobustMode {
     Triggs,
     /// Iteratively reweighted least squares: both scaled by √ρ′, the curvature term dropped.
     Irls,
+    /// Kernels are not applied: every factor enters with its plain information and the cost
+    /// is ½Σs. For [`Marginals`](crate::Marginals) that ignore the robust fit's weights, or
+    /// an optimiser solving the non-robust problem.
+    Ignore,
 }
 
 /// Folds the kernel into a whitened residual `r` and its column-major Jacobian `j`
-/// (`r.len()` rows); returns ρ(s).
+/// (`r.len()` rows); returns ρ(s) (s itself, `r` and `j` untouched, in
+/// [`RobustMode::Ignore`]).
 pub(crate) fn robustify(
     kernel: &dyn RobustKernel,
     mode: RobustMode,
@@ -36,6 +41,9 @@ pub(crate) fn robustify(
     j: Option<&mut [f64]>,
 ) -> f64 {
     let s: f64 = r.iter().map(|v| v * v).sum();
+    if mode == RobustMode::Ignore {
+        return s;
+    }
     let [rho, rho1, rho2] = kernel.evaluate(s);
     let sqrt_rho1 = rho1.max(0.0).sqrt();
     let (scaling, alpha_over_s) = if mode == RobustMode::Irls || s == 0.0 || rho2 <= 0.0 {
@@ -120,5 +128,15 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// `Ignore` leaves the whitened residual and Jacobian as they are and costs s.
+    #[test]
+    fn ignore_leaves_the_system_unweighted() {
+        let (mut r, mut j) = ([3.0, -4.0], [1.0, 2.0, -0.5, 0.3]);
+        let rho = robustify(&Cauchy, RobustMode::Ignore, &mut r, Some(&mut j));
+        assert_eq!((rho, r, j), (25.0, [3.0, -4.0], [1.0, 2.0, -0.5, 0.3]));
+        let rho = robustify(&Cauchy, RobustMode::Irls, &mut r, Some(&mut j));
+        assert!((rho - 26f64.ln()).abs() < 1e-15 && r[0] < 3.0);
     }
 }

@@ -57,3 +57,46 @@ fn seeding_far_from_the_identity_matches_central_differences() {
         .unwrap();
     assert_eq!(&j_out[..], dual.as_slice());
 }
+
+/// A residual over a dynamic vector: its size is checked against the values by `try_new`.
+struct Sum;
+impl Residual<2, 1> for Sum {
+    type Vars = (nalgebra::DVector<f64>,);
+    fn residual<T: Real>(&self, (v,): (nalgebra::DVector<T>,)) -> SVector<T, 1> {
+        SVector::from([v.sum()])
+    }
+}
+
+#[test]
+fn try_new_reports_size_errors() {
+    use sextant_core::{Error, Values};
+    let mut values = Values::new();
+    values.insert(X(0), nalgebra::DVector::from_vec(vec![1.0, 2.0]));
+    values.insert(X(1), nalgebra::DVector::from_vec(vec![1.0, 2.0, 3.0]));
+    values.insert(X(2), Se2::identity());
+    assert!(AutoDiff::try_new([X(0)], Sum, &values).is_ok());
+    let wrong = AutoDiff::try_new([X(1)], Sum, &values).err();
+    assert!(
+        matches!(
+            wrong,
+            Some(Error::FactorDimension {
+                expected: 2,
+                found: 3,
+                ..
+            })
+        ),
+        "{wrong:?}"
+    );
+    assert!(matches!(
+        AutoDiff::try_new([X(0), X(1)], Sum, &values).err(),
+        Some(Error::InvalidKeys { .. })
+    ));
+    assert!(matches!(
+        AutoDiff::try_new([X(2)], Sum, &values).err(),
+        Some(Error::WrongType { .. })
+    ));
+    assert!(matches!(
+        AutoDiff::try_new([X(9)], Sum, &values).err(),
+        Some(Error::MissingKey(_))
+    ));
+}

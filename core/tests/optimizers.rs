@@ -14,9 +14,10 @@ use sextant_core::linear::{
     ConjugateGradient, DenseCholesky, LinearSolver, SparseCholesky, SparseLdlt, SparseQr,
 };
 use sextant_core::symbols::{C, X};
+use sextant_core::testing::{FactorCheckError, assert_jacobians, check_analytic, check_factor};
 use sextant_core::{
     AutoDiff, Dogleg, Error, GaussNewton, Key, LevenbergMarquardt, Marginals, NoiseModel, Options,
-    Problem, Residual, RobustKernel, Termination, check_jacobians,
+    Problem, Residual, RobustKernel, RobustMode, Termination, check_jacobians,
 };
 use sextant_manifolds::{LieGroup, Manifold, Real, Se2, So3, lit};
 
@@ -349,8 +350,7 @@ fn marginals_match_the_dense_inverse() {
 fn autodiff_matches_the_analytic_jacobian() {
     let (p, _) = pose_graph(8, false);
     for id in p.factor_ids() {
-        let check = check_jacobians(p.factor(id).unwrap(), p.values()).unwrap();
-        assert!(check.passes(1e-8), "{}", check.max_rel_error);
+        assert_jacobians(p.factor(id).unwrap(), p.values(), 1e-8);
     }
     let a = Se2::new(1.0, 2.0, 0.4);
     let b = Se2::new(-0.5, 1.0, 2.9);
@@ -361,10 +361,56 @@ fn autodiff_matches_the_analytic_jacobian() {
             analytic: true,
         },
     );
-    let (r_dual, j_dual) = f.dual_jacobian(&(a, b));
-    let (r_an, j_an) = f.inner().analytic(&(a, b)).unwrap();
+    let (r_dual, _) = f.dual_jacobian(&(a, b));
+    let (r_an, _) = f.inner().analytic(&(a, b)).unwrap();
     assert!((r_dual - r_an).norm() < 1e-14);
-    assert!((j_dual - j_an).amax() < 1e-12, "{j_dual}\n{j_an}");
+    check_analytic(&f, &(a, b), 1e-12).unwrap();
+    // a wrong analytic Jacobian is caught, by both checks
+    let wrong = AutoDiff::new([X(0), X(1)], WrongJacobian);
+    let err = check_analytic(&wrong, &(a, b), 1e-6).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            FactorCheckError::Mismatch {
+                reference: "dual",
+                ..
+            }
+        ),
+        "{err}"
+    );
+    let mut v = sextant_core::Values::new();
+    v.insert(X(0), a);
+    v.insert(X(1), b);
+    let err = check_factor(&wrong, &v, 1e-6).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            FactorCheckError::Mismatch {
+                reference: "numeric",
+                row: 0,
+                column: 3,
+                ..
+            }
+        ),
+        "{err}"
+    );
+}
+
+/// b − a on the translations, with ∂/∂b's first column doubled.
+struct WrongJacobian;
+impl Residual<6, 2> for WrongJacobian {
+    type Vars = (Se2, Se2);
+    fn residual<T: Real>(&self, (a, b): (Se2<T>, Se2<T>)) -> SVector<T, 2> {
+        b.translation() - a.translation()
+    }
+    fn analytic(
+        &self,
+        vars: &(Se2, Se2),
+    ) -> Option<(SVector<f64, 2>, nalgebra::SMatrix<f64, 2, 6>)> {
+        let (r, mut j) = AutoDiff::new([X(0), X(1)], WrongJacobian).dual_jacobian(vars);
+        j[(0, 3)] *= 2.0;
+        Some((r, j))
+    }
 }
 
 #[test]
@@ -546,7 +592,34 @@ fn a_robust_kernel_rejects_an_outlier() {
             .fold(0.0, f64::max)
     };
     let robust_err = err(&p);
+    // the outlier is the one factor the kernel down-weights
+    let weights = p.kernel_weights().unwrap();
+    assert_eq!(weights.len(), p.num_factors());
+    for (f, w) in &weights {
+        if *f == id {
+            assert!(*w < 1e-3, "outlier weight {w}");
+        } else {
+            assert_eq!(*w, 1.0);
+        }
+    }
+    assert!(p.kernel(id).is_some());
+    // with its weight the outlier barely informs the marginals; counted in full, it does
+    let trace = |mode| {
+        let mut m = Marginals::with_robust_mode(&p, mode).unwrap();
+        m.covariance(Key::new('x', 11)).unwrap().trace()
+    };
+    let (triggs, ignored) = (trace(RobustMode::Triggs), trace(RobustMode::Ignore));
+    assert_eq!(
+        triggs,
+        Marginals::new(&p)
+            .unwrap()
+            .covariance(Key::new('x', 11))
+            .unwrap()
+            .trace()
+    );
+    assert!(ignored < 0.9 * triggs, "{ignored} vs {triggs}");
     p.set_kernel(id, None).unwrap();
+    assert!(p.kernel(id).is_none());
     LevenbergMarquardt::default().optimize(&mut p).unwrap();
     assert!(robust_err < 0.05, "robust error {robust_err}: {s}");
     assert!(
