@@ -302,7 +302,7 @@ fn evaluations(c: &mut Criterion) {
     let an = Between::<Se2, LogChart>::new(X(0), X(1), z);
     compare(c, &mut rows, "se2_between_lie", &ad, &an, &vars);
     let ad = AutoDiff::new(keys, G2oBetween { z_inv });
-    let an = Between::<Se2, G2oChart>::new(X(0), X(1), z);
+    let an = Between::<Se2, G2oChart>::with_chart(X(0), X(1), z, G2oChart);
     compare(c, &mut rows, "se2_between_g2o", &ad, &an, &vars);
 
     let (a, b, z) = se3_case();
@@ -312,7 +312,7 @@ fn evaluations(c: &mut Criterion) {
     let an = Between::<Se3, LogChart>::new(X(0), X(1), z);
     compare(c, &mut rows, "se3_between_lie", &ad, &an, &vars);
     let ad = AutoDiff::new(keys, G2oBetween { z_inv });
-    let an = Between::<Se3, G2oChart>::new(X(0), X(1), z);
+    let an = Between::<Se3, G2oChart>::with_chart(X(0), X(1), z, G2oChart);
     compare(c, &mut rows, "se3_between_g2o", &ad, &an, &vars);
 
     let x = Se2::new(1.0, -0.5, 2.5);

@@ -11,6 +11,9 @@ use crate::chart::{Chart, LogChart};
 /// ([`LogChart`] by default, as GTSAM's `BetweenFactor`; [`G2oChart`](crate::G2oChart) for g2o
 /// files' own convention).
 ///
+/// `Between::new(X(0), X(1), z)` measures in the [`LogChart`]; another chart is given by value
+/// to [`with_chart`](Between::with_chart): `Between::with_chart(X(0), X(1), z, G2oChart)`.
+///
 /// The Jacobians are analytic for every group. With Δ = z⁻¹ xᵢ⁻¹ xⱼ, right perturbations give
 /// Δ(xⱼ ⊕ τ) = Δ ∘ Exp(τ) and Δ(xᵢ ⊕ τ) = Δ ∘ Exp(−Ad(xⱼ⁻¹ xᵢ) τ), so
 /// ∂e/∂xⱼ = C′(Δ) and ∂e/∂xᵢ = −C′(Δ) Ad(xⱼ⁻¹ xᵢ).
@@ -22,9 +25,27 @@ pub struct Between<G, C = LogChart> {
     _chart: PhantomData<C>,
 }
 
-impl<G: LieGroup<Scalar = f64>, C: Chart<G>> Between<G, C> {
-    /// The factor on (`from`, `to`) measuring `measured` ≈ x_from⁻¹ ∘ x_to.
+impl<G: LieGroup<Scalar = f64>> Between<G, LogChart> {
+    /// The factor on (`from`, `to`) measuring `measured` ≈ x_from⁻¹ ∘ x_to, its error in the
+    /// [`LogChart`] (the chart is inferred: no type annotation needed).
+    ///
+    /// ```
+    /// use sextant_core::symbols::X;
+    /// use sextant_factors::Between;
+    /// use sextant_manifolds::Se2;
+    ///
+    /// let odometry = Between::new(X(0), X(1), Se2::new(1.0, 0.0, 0.1));
+    /// ```
     pub fn new(from: Key, to: Key, measured: G) -> Self {
+        Self::with_chart(from, to, measured, LogChart)
+    }
+}
+
+impl<G: LieGroup<Scalar = f64>, C: Chart<G>> Between<G, C> {
+    /// The factor on (`from`, `to`) measuring `measured` ≈ x_from⁻¹ ∘ x_to, its error in the
+    /// chart `chart` (a unit type, e.g. [`G2oChart`](crate::G2oChart)).
+    pub fn with_chart(from: Key, to: Key, measured: G, chart: C) -> Self {
+        let _ = chart;
         Self {
             keys: [from, to],
             inverse: measured.inverse(),

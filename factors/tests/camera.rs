@@ -6,9 +6,9 @@ use sextant_core::Optimizer as _;
 use std::sync::Arc;
 
 use nalgebra::{SVector, Vector2, Vector3, Vector6};
+use sextant_core::testing::assert_jacobians;
 use sextant_core::{
     AutoDiff, Factor, LevenbergMarquardt, NoiseModel, Problem, RobustKernel, Values,
-    check_jacobians,
     symbols::{L, X},
 };
 use sextant_factors::{Pinhole, Snavely, SnavelyCamera, SnavelyFactor};
@@ -46,8 +46,7 @@ fn snavely_jacobians_match_numeric_and_autodiff() {
             let analytic = SnavelyFactor::new(X(0), L(0), z);
             let dual = AutoDiff::new([X(0), L(0)], Snavely::new(z));
             for f in [&analytic as &dyn Factor, &dual] {
-                let c = check_jacobians(f, &v).unwrap();
-                assert!(c.passes(1e-6), "{}: {:e}", f.name(), c.max_rel_error);
+                assert_jacobians(f, &v, 1e-6);
             }
             let (r_dual, j_dual) = dual.dual_jacobian(&(camera, point));
             let mut r = [0.0; 2];
@@ -95,8 +94,7 @@ fn pinhole_jacobians_match_numeric_and_autodiff() {
         let mut v = Values::new();
         v.insert(X(0), pose);
         v.insert(L(0), point);
-        let c = check_jacobians(&factor, &v).unwrap();
-        assert!(c.passes(1e-6), "{:e}", c.max_rel_error);
+        assert_jacobians(&factor, &v, 1e-6);
         let (ra, ja) = sextant_core::Residual::analytic(&r, &(pose, point)).unwrap();
         let (rd, jd) = factor.dual_jacobian(&(pose, point));
         assert!((ja - jd).amax() < 1e-9 * jd.amax().max(1.0), "{ja}\n{jd}");

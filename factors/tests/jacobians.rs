@@ -3,25 +3,19 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
 use nalgebra::{DVector, Vector2, Vector3, Vector6};
+use sextant_core::testing::{assert_jacobians, check_analytic};
 use sextant_core::{
-    AutoDiff, Factor, Key, Values, check_jacobians,
+    AutoDiff, Factor, Key, Values,
     symbols::{L, X},
 };
 use sextant_factors::{
-    Bearing, Between, Chart, G2oChart, LogChart, Prior, Range, RelativePosition,
+    Bearing, Between, Chart, G2oChart, KnownBearing, KnownRange, LogChart, Prior, Range,
+    RelativePosition,
 };
 use sextant_manifolds::{LieGroup, Manifold, Se2, Se3, So2, So3};
 
 fn check(factor: &dyn Factor, values: &Values) {
-    let c = check_jacobians(factor, values).unwrap();
-    assert!(
-        c.passes(1e-7),
-        "{}: {:e}\n{}\n{}",
-        factor.name(),
-        c.max_rel_error,
-        c.analytic,
-        c.numeric
-    );
+    assert_jacobians(factor, values, 1e-7);
 }
 
 fn pair<G: Manifold<Scalar = f64>>(a: G, b: G) -> Values {
@@ -35,7 +29,7 @@ fn between_cases<G: LieGroup<Scalar = f64> + Copy, C: Chart<G>>(samples: &[G]) {
     for a in samples {
         for b in samples {
             for z in samples {
-                let f = Between::<G, C>::new(X(0), X(1), *z);
+                let f = Between::<G, C>::with_chart(X(0), X(1), *z, C::default());
                 check(&f, &pair(*a, *b));
             }
         }
@@ -167,4 +161,55 @@ fn landmark_jacobians() {
         r[0]
     );
     let _ = Key::new('x', 0);
+}
+
+/// The known-point factors' analytic Jacobians against central differences and against dual
+/// numbers, at generic poses, at the identity and near a half turn; their residuals against
+/// the landmark factors with the point held at the known position.
+#[test]
+fn known_point_jacobians() {
+    let pi = std::f64::consts::PI;
+    let beacon = Vector2::new(4.0, 1.0);
+    let beacon3 = Vector3::new(-3.0, 2.0, 5.0);
+    let poses = [
+        Se2::identity(),
+        Se2::new(1.0, -2.0, 0.7),
+        Se2::new(-0.3, 0.5, pi - 1e-3),
+    ];
+    for x in poses {
+        let mut v = Values::new();
+        v.insert(X(0), x);
+        v.insert(L(0), beacon);
+        let range = KnownRange::new(beacon, 3.0).factor(X(0));
+        let bearing = KnownBearing::new(beacon, 2.5).factor(X(0));
+        check(&range, &v);
+        check(&bearing, &v);
+        check_analytic(&range, &(x,), 1e-12).unwrap();
+        check_analytic(&bearing, &(x,), 1e-12).unwrap();
+        // the same residual as the landmark factors with the point a variable
+        let r = |f: &dyn Factor, keys: &[Key]| {
+            let vars: Vec<_> = keys.iter().map(|k| v.get_dyn(*k).unwrap()).collect();
+            let mut out = [0.0];
+            f.evaluate(&vars, &mut out, None).unwrap();
+            out[0]
+        };
+        let k2 = [X(0), L(0)];
+        let landmark = AutoDiff::new(k2, Range::<Se2>::new(3.0));
+        assert!((r(&range, &[X(0)]) - r(&landmark, &k2)).abs() < 1e-12);
+        let landmark = AutoDiff::new(k2, Bearing::<Se2>::new(2.5));
+        assert!((r(&bearing, &[X(0)]) - r(&landmark, &k2)).abs() < 1e-12);
+    }
+    for x in [
+        Se3::identity(),
+        Se3::exp(&Vector6::new(1.0, 2.0, -0.5, 0.3, -0.2, 1.1)),
+        Se3::exp(&Vector6::new(0.5, 0.0, 0.0, pi - 1e-3, 0.0, 0.0)),
+    ] {
+        let mut v = Values::new();
+        v.insert(X(1), x);
+        let range = KnownRange::new(beacon3, 4.0).factor(X(1));
+        check(&range, &v);
+        check_analytic(&range, &(x,), 1e-12).unwrap();
+    }
+    assert_eq!(KnownRange::new(beacon, 3.0).measured(), 3.0);
+    assert_eq!(KnownBearing::new(beacon, 0.0).point(), &beacon);
 }

@@ -6,50 +6,156 @@
 //! norm √s < k is treated (nearly) as in least squares. Formulas follow Zhang, "Parameter
 //! estimation techniques: a tutorial with application to conic fitting" (1997), table 1,
 //! rewritten in s.
+//!
+//! # Units and defaults
+//! Every width is in units of the whitened residual, i.e. of the noise model's σ: a factor
+//! whose residual norm is below k standard deviations is treated (nearly) as in least squares.
+//! [`Default`] gives the width of 95% asymptotic efficiency at the normal distribution, the
+//! criterion of Holland & Welsch, "Robust regression using iteratively reweighted
+//! least-squares" (1977), whose values these are for Huber (1.345), Cauchy (2.3849), Tukey
+//! (4.6851) and Welsch (2.9846); for Geman-McClure (3.7874) and pseudo-Huber (1.2871) the
+//! same criterion, (E ψ′)² / E ψ² = 0.95 with ψ(x) = x ρ′(x²) and x ~ N(0, 1), solved
+//! numerically. [`Dcs`]'s Φ is in χ² units (σ²) and defaults to 1 (Agarwal et al. 2013).
 
 use sextant_core::RobustKernel;
 
 /// Huber: ρ(s) = s for s ≤ k², 2k√s − k² beyond (quadratic, then linear in the norm).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Huber {
-    /// The width k.
+    /// The width k, in units of the whitened residual (σ of the noise model).
     pub k: f64,
+}
+
+impl Huber {
+    /// The kernel of width `k` > 0, in units of the whitened residual (σ).
+    pub const fn new(k: f64) -> Self {
+        Self { k }
+    }
+}
+
+/// k = 1.345, 95% asymptotic efficiency at the normal distribution (Holland & Welsch 1977).
+/// The width is in units of the whitened residual: residuals below k σ are treated nearly as
+/// in least squares.
+impl Default for Huber {
+    fn default() -> Self {
+        Self::new(1.345)
+    }
 }
 
 /// Pseudo-Huber (Charbonnier): ρ(s) = 2k²(√(1 + s/k²) − 1), a smooth Huber.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PseudoHuber {
-    /// The width k.
+    /// The width k, in units of the whitened residual (σ of the noise model).
     pub k: f64,
+}
+
+impl PseudoHuber {
+    /// The kernel of width `k` > 0, in units of the whitened residual (σ).
+    pub const fn new(k: f64) -> Self {
+        Self { k }
+    }
+}
+
+/// k = 1.2871, 95% asymptotic efficiency at the normal distribution (the 95% criterion of Holland & Welsch 1977, solved numerically for this kernel).
+/// The width is in units of the whitened residual: residuals below k σ are treated nearly as
+/// in least squares.
+impl Default for PseudoHuber {
+    fn default() -> Self {
+        Self::new(1.2871)
+    }
 }
 
 /// Cauchy (Lorentzian): ρ(s) = k² ln(1 + s/k²).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Cauchy {
-    /// The width k.
+    /// The width k, in units of the whitened residual (σ of the noise model).
     pub k: f64,
+}
+
+impl Cauchy {
+    /// The kernel of width `k` > 0, in units of the whitened residual (σ).
+    pub const fn new(k: f64) -> Self {
+        Self { k }
+    }
+}
+
+/// k = 2.3849, 95% asymptotic efficiency at the normal distribution (Holland & Welsch 1977).
+/// The width is in units of the whitened residual: residuals below k σ are treated nearly as
+/// in least squares.
+impl Default for Cauchy {
+    fn default() -> Self {
+        Self::new(2.3849)
+    }
 }
 
 /// Geman-McClure: ρ(s) = k² s / (k² + s), bounded by k².
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GemanMcClure {
-    /// The width k.
+    /// The width k, in units of the whitened residual (σ of the noise model).
     pub k: f64,
+}
+
+impl GemanMcClure {
+    /// The kernel of width `k` > 0, in units of the whitened residual (σ).
+    pub const fn new(k: f64) -> Self {
+        Self { k }
+    }
+}
+
+/// k = 3.7874, 95% asymptotic efficiency at the normal distribution (the 95% criterion of Holland & Welsch 1977, solved numerically for this kernel).
+/// The width is in units of the whitened residual: residuals below k σ are treated nearly as
+/// in least squares.
+impl Default for GemanMcClure {
+    fn default() -> Self {
+        Self::new(3.7874)
+    }
 }
 
 /// Tukey's biweight: ρ(s) = k²/3 (1 − (1 − s/k²)³) for s ≤ k², k²/3 beyond (outliers get
 /// weight zero).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Tukey {
-    /// The width k.
+    /// The width k, in units of the whitened residual (σ of the noise model).
     pub k: f64,
+}
+
+impl Tukey {
+    /// The kernel of width `k` > 0, in units of the whitened residual (σ).
+    pub const fn new(k: f64) -> Self {
+        Self { k }
+    }
+}
+
+/// k = 4.6851, 95% asymptotic efficiency at the normal distribution (Holland & Welsch 1977).
+/// The width is in units of the whitened residual: residuals below k σ are treated nearly as
+/// in least squares.
+impl Default for Tukey {
+    fn default() -> Self {
+        Self::new(4.6851)
+    }
 }
 
 /// Welsch (Leclerc): ρ(s) = k²(1 − exp(−s/k²)).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Welsch {
-    /// The width k.
+    /// The width k, in units of the whitened residual (σ of the noise model).
     pub k: f64,
+}
+
+impl Welsch {
+    /// The kernel of width `k` > 0, in units of the whitened residual (σ).
+    pub const fn new(k: f64) -> Self {
+        Self { k }
+    }
+}
+
+/// k = 2.9846, 95% asymptotic efficiency at the normal distribution (Holland & Welsch 1977).
+/// The width is in units of the whitened residual: residuals below k σ are treated nearly as
+/// in least squares.
+impl Default for Welsch {
+    fn default() -> Self {
+        Self::new(2.9846)
+    }
 }
 
 /// Barron's general and adaptive loss (Barron, "A general and adaptive robust loss function",
@@ -62,8 +168,24 @@ pub struct Welsch {
 pub struct Barron {
     /// The shape α (any real, `f64::NEG_INFINITY` allowed).
     pub alpha: f64,
-    /// The scale c.
+    /// The scale c, in units of the whitened residual (σ).
     pub c: f64,
+}
+
+impl Barron {
+    /// The loss of shape `alpha` and scale `c` > 0 (whitened units, σ).
+    pub const fn new(alpha: f64, c: f64) -> Self {
+        Self { alpha, c }
+    }
+}
+
+/// α = 1, c = 1: the initial shape and scale of Barron's reference implementation
+/// (`robust_loss_pytorch.adaptive.AdaptiveLossFunction`, α initialised midway in its default
+/// range (0.001, 1.999), scale initialised at 1); α = 1 is pseudo-Huber of width c.
+impl Default for Barron {
+    fn default() -> Self {
+        Self::new(1.0, 1.0)
+    }
 }
 
 /// Dynamic covariance scaling (Agarwal, Tipaldi, Spinello, Stachniss & Burgard, "Robust map
@@ -97,13 +219,19 @@ pub struct Dcs {
     pub phi: f64,
 }
 
+/// Φ = 1, the value Agarwal et al. (2013) use throughout their evaluation.
 impl Default for Dcs {
     fn default() -> Self {
-        Self { phi: 1.0 }
+        Self::new(1.0)
     }
 }
 
 impl Dcs {
+    /// The kernel with threshold `phi` > 0, in χ² units (σ²).
+    pub const fn new(phi: f64) -> Self {
+        Self { phi }
+    }
+
     /// The paper's scale s = min(1, 2Φ/(Φ + χ²)) at the squared norm `chi2`.
     pub fn scale(&self, chi2: f64) -> f64 {
         (2.0 * self.phi / (self.phi + chi2)).min(1.0)
@@ -113,8 +241,22 @@ impl Dcs {
 /// A fixed weight w: ρ(s) = w·s. Graduated non-convexity sets one per factor between solves.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Scaled {
-    /// The weight w ≥ 0.
+    /// The weight w ≥ 0 (dimensionless).
     pub weight: f64,
+}
+
+impl Scaled {
+    /// The fixed weight `weight` ≥ 0.
+    pub const fn new(weight: f64) -> Self {
+        Self { weight }
+    }
+}
+
+/// w = 1: least squares.
+impl Default for Scaled {
+    fn default() -> Self {
+        Self::new(1.0)
+    }
 }
 
 impl RobustKernel for Huber {
@@ -305,6 +447,26 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The constructors and defaults give the published widths.
+    #[test]
+    fn defaults_are_the_95_percent_efficiency_widths() {
+        assert_eq!(Huber::default(), Huber::new(1.345));
+        assert_eq!(Cauchy::default().k, 2.3849);
+        assert_eq!(Tukey::default().k, 4.6851);
+        assert_eq!(Welsch::default().k, 2.9846);
+        assert_eq!(GemanMcClure::default().k, 3.7874);
+        assert_eq!(PseudoHuber::default().k, 1.2871);
+        assert_eq!(Dcs::default(), Dcs::new(1.0));
+        assert_eq!(Barron::default(), Barron::new(1.0, 1.0));
+        assert_eq!(Scaled::default().evaluate(2.0), [2.0, 1.0, 0.0]);
+        // Barron's default is pseudo-Huber of width c
+        let (a, b) = (
+            Barron::default().evaluate(3.0),
+            PseudoHuber::new(1.0).evaluate(3.0),
+        );
+        assert!((a[0] - b[0]).abs() < 1e-12 && (a[1] - b[1]).abs() < 1e-12);
     }
 
     /// The DCS weight ρ′ is the paper's s², and its cost is continuous at Φ.

@@ -78,7 +78,7 @@ fn switchable_jacobians() {
     ] {
         v.insert(Key::new('s', 0), function.variable(s));
         let f = Switchable::new(
-            Between::<Se2, G2oChart>::new(x(0), x(1), z),
+            Between::with_chart(x(0), x(1), z, G2oChart),
             Key::new('s', 0),
             function,
         );
@@ -89,7 +89,7 @@ fn switchable_jacobians() {
     let (mut v, z) = se3_values();
     v.insert(Key::new('s', 0), SwitchFunction::Linear.variable(0.3));
     let f = Switchable::new(
-        Between::<Se3, G2oChart>::new(x(0), x(1), z),
+        Between::with_chart(x(0), x(1), z, G2oChart),
         Key::new('s', 0),
         SwitchFunction::Linear,
     );
@@ -104,7 +104,7 @@ fn dce_jacobians() {
     w = w.plus(&DVector::from_vec(vec![0.4, 1.1, 0.05]));
     v.insert(c, w);
     let f = Dce::new(
-        Between::<Se2, G2oChart>::new(x(0), x(1), z),
+        Between::with_chart(x(0), x(1), z, G2oChart),
         full_noise3(),
         c,
     )
@@ -112,7 +112,7 @@ fn dce_jacobians() {
     let check = check_jacobians(&f, &v).unwrap();
     assert!(check.passes(1e-6), "{}", check.max_rel_error);
     let g =
-        ClosedFormDce::new(Between::<Se2, G2oChart>::new(x(0), x(1), z), full_noise3()).unwrap();
+        ClosedFormDce::new(Between::with_chart(x(0), x(1), z, G2oChart), full_noise3()).unwrap();
     let check = check_jacobians(&g, &v).unwrap();
     assert!(check.passes(1e-6), "{}", check.max_rel_error);
 
@@ -121,7 +121,7 @@ fn dce_jacobians() {
     p.copy_from_slice(&[0.4, -0.7, 0.2, 0.3, -0.5, 0.25]);
     v.insert(full, p);
     let f = FullDce::new(
-        Between::<Se2, G2oChart>::new(x(0), x(1), z),
+        Between::with_chart(x(0), x(1), z, G2oChart),
         full_noise3(),
         full,
     )
@@ -148,7 +148,7 @@ fn dce_jacobians() {
         covariance_variable(6).plus(&DVector::from_element(6, 0.3)),
     );
     let f = Dce::new(
-        Between::<Se3, G2oChart>::new(x(0), x(1), z),
+        Between::with_chart(x(0), x(1), z, G2oChart),
         full_noise6(),
         c,
     )
@@ -170,7 +170,7 @@ fn max_mixture_jacobians_on_both_components() {
     let far = truth.compose(&Se2::new(3.0, 2.0, 1.0));
     for (z, want) in [(near, 0), (far, 1)] {
         let f = MaxMixture::with_null_hypothesis(
-            Between::<Se2, G2oChart>::new(x(0), x(1), z),
+            Between::with_chart(x(0), x(1), z, G2oChart),
             full_noise3(),
             0.01,
             1e-3,
@@ -300,13 +300,13 @@ fn build(g: &Graph, method: Method) -> Built {
     for &(i, j, z) in &g.odometry {
         pose = pose.compose(&z);
         p.add_variable(x(j), pose);
-        p.add_factor(Between::<Se2, G2oChart>::new(x(i), x(j), z), info())
+        p.add_factor(Between::with_chart(x(i), x(j), z, G2oChart), info())
             .unwrap();
     }
     p.set_constant(x(0), true).unwrap();
     let mut loops = Vec::new();
     for (k, &(i, j, z, _)) in g.loops.iter().enumerate() {
-        let f = Between::<Se2, G2oChart>::new(x(i), x(j), z);
+        let f = Between::with_chart(x(i), x(j), z, G2oChart);
         let id = match method {
             Method::L2 | Method::GncTls | Method::GncGm => p.add_factor(f, loop_info()),
             Method::Huber => p.add_robust_factor(f, loop_info(), Arc::new(Huber { k: 1.0 })),

@@ -84,13 +84,13 @@ pub fn edge_factor(edge: &Edge, convention: ErrorConvention) -> Box<dyn Factor> 
     let (i, j) = (pose_key(edge.from), pose_key(edge.to));
     match (&edge.measurement, convention) {
         (Measurement::Se2(z), ErrorConvention::G2o) => {
-            Box::new(Between::<Se2, G2oChart>::new(i, j, *z))
+            Box::new(Between::with_chart(i, j, *z, G2oChart))
         }
         (Measurement::Se2(z), ErrorConvention::Lie) => {
             Box::new(Between::<Se2, LogChart>::new(i, j, *z))
         }
         (Measurement::Se3(z), ErrorConvention::G2o) => {
-            Box::new(Between::<Se3, G2oChart>::new(i, j, *z))
+            Box::new(Between::with_chart(i, j, *z, G2oChart))
         }
         (Measurement::Se3(z), ErrorConvention::Lie) => {
             Box::new(Between::<Se3, LogChart>::new(i, j, *z))
