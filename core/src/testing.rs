@@ -40,30 +40,35 @@ pub enum FactorCheckError {
     #[error("evaluating the factor: {0}")]
     Evaluation(#[from] Error),
     /// Its Jacobian differs from the reference.
-    #[error(
-        "factor {factor}: its Jacobian differs from the {reference} one by {error:e} (relative) \
-         at row {row}, column {column}, above the tolerance {tolerance:e}\n\
-         its own:\n{own}\n{reference}:\n{expected}"
-    )]
-    Mismatch {
-        /// The factor's name.
-        factor: String,
-        /// What it was compared with: "numeric" or "dual".
-        reference: &'static str,
-        /// max |J − J_ref| / max(1, max |J_ref|).
-        error: f64,
-        /// The tolerance exceeded.
-        tolerance: f64,
-        /// The row of the largest difference.
-        row: usize,
-        /// The column of the largest difference (the variables' tangent coordinates in key
-        /// order).
-        column: usize,
-        /// The factor's Jacobian.
-        own: DMatrix<f64>,
-        /// The reference Jacobian.
-        expected: DMatrix<f64>,
-    },
+    #[error(transparent)]
+    Mismatch(Box<JacobianMismatch>),
+}
+
+/// A factor's Jacobian that differs from the reference one.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error(
+    "factor {factor}: its Jacobian differs from the {reference} one by {error:e} (relative) \
+     at row {row}, column {column}, above the tolerance {tolerance:e}\n\
+     its own:\n{own}\n{reference}:\n{expected}"
+)]
+pub struct JacobianMismatch {
+    /// The factor's name.
+    pub factor: String,
+    /// What it was compared with: "numeric" or "dual".
+    pub reference: &'static str,
+    /// max |J − J_ref| / max(1, max |J_ref|).
+    pub error: f64,
+    /// The tolerance exceeded.
+    pub tolerance: f64,
+    /// The row of the largest difference.
+    pub row: usize,
+    /// The column of the largest difference (the variables' tangent coordinates in key
+    /// order).
+    pub column: usize,
+    /// The factor's Jacobian.
+    pub own: DMatrix<f64>,
+    /// The reference Jacobian.
+    pub expected: DMatrix<f64>,
 }
 
 /// The mismatch of `own` against `expected`, if above `tolerance`.
@@ -87,7 +92,7 @@ fn mismatch(
     if error <= tolerance {
         return Ok(());
     }
-    Err(FactorCheckError::Mismatch {
+    Err(FactorCheckError::Mismatch(Box::new(JacobianMismatch {
         factor,
         reference,
         error,
@@ -96,7 +101,7 @@ fn mismatch(
         column,
         own,
         expected,
-    })
+    })))
 }
 
 /// The factor's Jacobian at `values` against central differences (step 1e-6, as

@@ -368,32 +368,18 @@ fn autodiff_matches_the_analytic_jacobian() {
     // a wrong analytic Jacobian is caught, by both checks
     let wrong = AutoDiff::new([X(0), X(1)], WrongJacobian);
     let err = check_analytic(&wrong, &(a, b), 1e-6).unwrap_err();
-    assert!(
-        matches!(
-            err,
-            FactorCheckError::Mismatch {
-                reference: "dual",
-                ..
-            }
-        ),
-        "{err}"
-    );
+    let FactorCheckError::Mismatch(m) = &err else {
+        panic!("{err}")
+    };
+    assert_eq!(m.reference, "dual");
     let mut v = sextant_core::Values::new();
     v.insert(X(0), a);
     v.insert(X(1), b);
     let err = check_factor(&wrong, &v, 1e-6).unwrap_err();
-    assert!(
-        matches!(
-            err,
-            FactorCheckError::Mismatch {
-                reference: "numeric",
-                row: 0,
-                column: 3,
-                ..
-            }
-        ),
-        "{err}"
-    );
+    let FactorCheckError::Mismatch(m) = &err else {
+        panic!("{err}")
+    };
+    assert_eq!((m.reference, m.row, m.column), ("numeric", 0, 3), "{err}");
 }
 
 /// b − a on the translations, with ∂/∂b's first column doubled.
