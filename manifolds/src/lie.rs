@@ -203,3 +203,32 @@ macro_rules! lie_manifold {
     };
 }
 pub(crate) use lie_manifold;
+
+/// The group operations of a rigid motion (R, t), the semidirect product SO(n) ⋉ Rⁿ, expanded
+/// inside its `LieGroup` impl: e = (I, 0), (R₁, t₁)(R₂, t₂) = (R₁R₂, t₁ + R₁t₂) and
+/// (R, t)⁻¹ = (Rᵀ, −Rᵀt) (Solà et al. 2018, App. C for SE(2), App. D for SE(3)).
+macro_rules! rigid_motion_ops {
+    ($rotation:ident, $vector:ident) => {
+        fn identity() -> Self {
+            Self {
+                rotation: $rotation::identity(),
+                translation: $vector::zeros(),
+            }
+        }
+        #[inline]
+        fn compose(&self, o: &Self) -> Self {
+            Self {
+                rotation: self.rotation.compose(&o.rotation),
+                translation: self.translation + self.rotation.rotate(&o.translation),
+            }
+        }
+        #[inline]
+        fn inverse(&self) -> Self {
+            Self {
+                rotation: self.rotation.inverse(),
+                translation: -self.rotation.inverse_rotate(&self.translation),
+            }
+        }
+    };
+}
+pub(crate) use rigid_motion_ops;

@@ -4,7 +4,7 @@ use nalgebra::{
     Isometry2, Matrix2, Matrix2x3, Matrix3, Matrix3x4, Matrix4x3, Translation2, Vector2, Vector3,
 };
 
-use crate::lie::{LieGroup, lie_manifold};
+use crate::lie::{LieGroup, lie_manifold, rigid_motion_ops};
 use crate::manifold::{Manifold, cast_scalar};
 use crate::real::{Real, RotationCoeffs, lit, reals};
 use crate::so2::{So2, rotate_perp};
@@ -160,26 +160,7 @@ impl<T: Real> LieGroup for Se2<T> {
     type PointJacobian = Matrix2<T>;
     type Algebra = Matrix3<T>;
 
-    fn identity() -> Self {
-        Self {
-            rotation: So2::identity(),
-            translation: Vector2::zeros(),
-        }
-    }
-    #[inline]
-    fn compose(&self, o: &Self) -> Self {
-        Self {
-            rotation: self.rotation.compose(&o.rotation),
-            translation: self.translation + self.rotation.rotate(&o.translation),
-        }
-    }
-    #[inline]
-    fn inverse(&self) -> Self {
-        Self {
-            rotation: self.rotation.inverse(),
-            translation: -self.rotation.inverse_rotate(&self.translation),
-        }
-    }
+    rigid_motion_ops!(So2, Vector2);
     fn exp(tau: &Vector3<T>) -> Self {
         if T::FIRST_ORDER {
             return Self::exp_first_order(tau);

@@ -5,7 +5,7 @@ use nalgebra::{
     Vector6,
 };
 
-use crate::lie::{LieGroup, lie_manifold};
+use crate::lie::{LieGroup, lie_manifold, rigid_motion_ops};
 use crate::manifold::{Manifold, cast_scalar};
 use crate::real::{Real, RotationCoeffs, lit, reals};
 use crate::so3::{So3, skew, tangent_rows};
@@ -162,26 +162,7 @@ impl<T: Real> LieGroup for Se3<T> {
     type PointJacobian = Matrix3<T>;
     type Algebra = Matrix4<T>;
 
-    fn identity() -> Self {
-        Self {
-            rotation: So3::identity(),
-            translation: Vector3::zeros(),
-        }
-    }
-    #[inline]
-    fn compose(&self, o: &Self) -> Self {
-        Self {
-            rotation: self.rotation.compose(&o.rotation),
-            translation: self.translation + self.rotation.rotate(&o.translation),
-        }
-    }
-    #[inline]
-    fn inverse(&self) -> Self {
-        Self {
-            rotation: self.rotation.inverse(),
-            translation: -self.rotation.inverse_rotate(&self.translation),
-        }
-    }
+    rigid_motion_ops!(So3, Vector3);
     fn exp(tau: &Vector6<T>) -> Self {
         let rho = tau.fixed_rows::<3>(0).into_owned();
         let phi = tau.fixed_rows::<3>(3).into_owned();
