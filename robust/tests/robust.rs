@@ -9,9 +9,9 @@ use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
+use sextant_core::testing::{assert_jacobians, check_factor};
 use sextant_core::{
     Dogleg, FactorId, GaussNewton, Key, LevenbergMarquardt, NoiseModel, Problem, Values,
-    check_jacobians,
 };
 use sextant_factors::{Between, G2oChart};
 use sextant_manifolds::{LieGroup, Se2, Se3};
@@ -82,8 +82,7 @@ fn switchable_jacobians() {
             Key::new('s', 0),
             function,
         );
-        let c = check_jacobians(&f, &v).unwrap();
-        assert!(c.passes(1e-6), "{function:?}: {}", c.max_rel_error);
+        let c = check_factor(&f, &v, 1e-6).unwrap();
         assert_ne!(c.analytic.column(6).amax(), 0.0);
     }
     let (mut v, z) = se3_values();
@@ -93,7 +92,7 @@ fn switchable_jacobians() {
         Key::new('s', 0),
         SwitchFunction::Linear,
     );
-    assert!(check_jacobians(&f, &v).unwrap().passes(1e-6));
+    assert_jacobians(&f, &v, 1e-6);
 }
 
 #[test]
@@ -109,12 +108,10 @@ fn dce_jacobians() {
         c,
     )
     .unwrap();
-    let check = check_jacobians(&f, &v).unwrap();
-    assert!(check.passes(1e-6), "{}", check.max_rel_error);
+    assert_jacobians(&f, &v, 1e-6);
     let g =
         ClosedFormDce::new(Between::with_chart(x(0), x(1), z, G2oChart), full_noise3()).unwrap();
-    let check = check_jacobians(&g, &v).unwrap();
-    assert!(check.passes(1e-6), "{}", check.max_rel_error);
+    assert_jacobians(&g, &v, 1e-6);
 
     let full = Key::new('c', 1);
     let mut p = full_covariance_variable(3);
@@ -126,8 +123,7 @@ fn dce_jacobians() {
         full,
     )
     .unwrap();
-    let check = check_jacobians(&f, &v).unwrap();
-    assert!(check.passes(1e-6), "full: {}", check.max_rel_error);
+    assert_jacobians(&f, &v, 1e-6);
     let cov = sextant_robust::covariance::full_covariance(
         v.get::<DVector<f64>>(full).unwrap().as_slice(),
         &full_noise3(),
@@ -153,7 +149,7 @@ fn dce_jacobians() {
         c,
     )
     .unwrap();
-    assert!(check_jacobians(&f, &v).unwrap().passes(1e-6));
+    assert_jacobians(&f, &v, 1e-6);
 }
 
 /// Both branches of the max-mixture: the measurement's own Gaussian near the truth, the null
@@ -181,8 +177,7 @@ fn max_mixture_jacobians_on_both_components() {
             .map(|k| v.get_dyn(*k).unwrap())
             .collect();
         assert_eq!(f.active(&vars).unwrap(), want);
-        let check = check_jacobians(&f, &v).unwrap();
-        assert!(check.passes(1e-6), "{}", check.max_rel_error);
+        assert_jacobians(&f, &v, 1e-6);
     }
 }
 

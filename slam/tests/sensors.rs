@@ -9,9 +9,9 @@ use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use sextant_core::Optimizer as _;
+use sextant_core::testing::assert_jacobians;
 use sextant_core::{
     AutoDiff, Error, Factor, LevenbergMarquardt, NoiseModel, Options, Problem, Residual, Values,
-    check_jacobians,
     symbols::{C, L, X},
 };
 use sextant_factors::{Between, Range};
@@ -27,15 +27,7 @@ const POINTS: usize = 6;
 /// The factor's Jacobian against central differences, with the tolerance of
 /// `factors/tests/jacobians.rs`.
 fn check(factor: &dyn Factor, values: &Values) {
-    let c = check_jacobians(factor, values).unwrap();
-    assert!(
-        c.passes(1e-7),
-        "{}: {:e}\n{}\n{}",
-        factor.name(),
-        c.max_rel_error,
-        c.analytic,
-        c.numeric
-    );
+    assert_jacobians(factor, values, 1e-7);
 }
 
 /// The factor's residual at `values`.
