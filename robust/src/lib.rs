@@ -61,6 +61,8 @@ pub use switchable::{SwitchFunction, Switchable};
 /// What a program that makes factors robust needs, in one import:
 /// `use sextant_robust::prelude::*;`.
 pub mod prelude {
+    pub use sextant_factors::prelude::*;
+
     pub use crate::{
         Attached, Barron, Cauchy, CovarianceForm, Dcs, GemanMcClure, Gnc, GncLoss, GncOptions,
         Huber, Mixand, PseudoHuber, RobustError, RobustMethod, Robustify, Switch, SwitchFunction,
