@@ -17,12 +17,14 @@
 //! | [`synthetic`] | simulated pose graphs with ground truth |
 //! | [`calib`] | sensor models with calibration variables, covariance variables, the four formulations |
 //! | [`corrupt`] | outlier loop closures as Vertigo's `generateDataset.py` draws them |
+//! | [`datasets`] | adapters for published data sets in their own formats (libRSF) |
 //!
 //! The `sextant` program (`src/main.rs`) puts them together.
 
 pub mod ba;
 pub mod calib;
 pub mod corrupt;
+pub mod datasets;
 pub mod graph;
 pub mod init;
 pub mod io;

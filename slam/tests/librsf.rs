@@ -7,10 +7,10 @@ mod common;
 
 use std::path::Path;
 
-use sextant_slam::io::FileErrorKind;
-use sextant_slam::io::librsf::{
+use sextant_slam::datasets::librsf::{
     Angle, LibRsfData, LoopCandidate, Odometry2, Point2, Range2, parse_librsf, read_librsf,
 };
+use sextant_slam::io::FileErrorKind;
 
 fn parse(text: &str) -> Result<LibRsfData, sextant_slam::io::FileError> {
     parse_librsf(text, Path::new("inline.txt"))

@@ -41,7 +41,7 @@
 //! | TORO | `EDGE2` (or `EDGE`) | from to x y θ Ixx Ixy Iyy Iθθ Ixθ Iyθ |
 //! | TORO | `VERTEX3` | id x y z roll pitch yaw |
 //! | TORO | `EDGE3` | from to x y z roll pitch yaw info(6) in (x, y, z, roll, pitch, yaw) |
-//! | libRSF | `odom2`, `range2`, `loop`, `point2`, `angle` | typed records, read by [`librsf::read_librsf`]; layouts in [`librsf`] |
+//! | libRSF | `odom2`, `range2`, `loop`, `point2`, `angle` | typed records, read by [`read_librsf`](crate::datasets::librsf::read_librsf); layouts in [`datasets::librsf`](crate::datasets::librsf) |
 //!
 //! The layouts of `EDGE_SE2_XY` and `EDGE_SE3_TRACKXYZ` are those of g2o's
 //! `EdgeSE2PointXY::read` and `EdgeSE3PointXYZ::read` (the latter reads its parameter id
@@ -96,8 +96,8 @@
 
 pub mod bal;
 mod error;
-pub mod librsf;
 mod read;
+mod records;
 mod trajectory;
 mod write;
 
@@ -106,12 +106,16 @@ use std::path::Path;
 
 pub use error::{FileError, FileErrorKind, Warning};
 pub use read::QUATERNION_WARN_TOLERANCE;
-pub(crate) use read::{as_text, lines};
+pub(crate) use read::{as_text, decoded_text, lines};
 pub use trajectory::{
     read_poses_xyt, read_trajectory, se2_to_se3, trajectory, write_kitti, write_tum,
 };
 
 use crate::graph::PoseGraph;
+
+/// The libRSF reader, now a dataset adapter: [`crate::datasets::librsf`]. This path is kept
+/// for programs written against it.
+pub use crate::datasets::librsf;
 
 /// A pose-graph file format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

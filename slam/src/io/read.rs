@@ -3,10 +3,11 @@
 
 use std::collections::{BTreeMap, HashMap};
 
-use nalgebra::{DMatrix, Quaternion, UnitQuaternion, Vector2, Vector3};
-use sextant_manifolds::{LieGroup, Se2, Se3, So3};
+use nalgebra::{DMatrix, Quaternion, UnitQuaternion, Vector3};
+use sextant_manifolds::{LieGroup, Se3, So3};
 
 use super::error::{FileError, FileErrorKind, Warning};
+use super::records::{self, TagSpec};
 use super::{Format, Loaded, ReadOptions};
 use crate::graph::{
     Edge, Measurement, PoseGraph, RobustTag, Switch, Vertex, describe_spectrum,
@@ -44,6 +45,12 @@ pub(crate) fn as_text<'a>(bytes: &'a [u8], name: &str) -> Result<&'a str, FileEr
     Ok(text.strip_prefix('\u{feff}').unwrap_or(text))
 }
 
+/// Checks text that is already decoded (so [`as_text`] was not called on it) for NUL bytes,
+/// and returns it without a UTF-8 byte-order mark.
+pub(crate) fn decoded_text<'a>(text: &'a str, name: &str) -> Result<&'a str, FileError> {
+    as_text(text.as_bytes(), name)
+}
+
 /// The lines of `text` with their 1-based numbers and end offsets, comments removed. Lines end
 /// at `\n` (a `\r` before it is whitespace like any other); a file with `\r` but no `\n` is
 /// taken to use old Mac line ends.
@@ -64,61 +71,29 @@ pub(crate) fn lines(text: &str) -> impl Iterator<Item = (usize, usize, &str)> {
     })
 }
 
-/// Where a record's fields are, by name, for the messages.
-struct Layout {
-    tag: &'static str,
-    /// The fields before the information matrix.
-    head: &'static [&'static str],
-    /// How many numbers of information follow.
-    info: usize,
-}
-
-impl Layout {
-    fn len(&self) -> usize {
-        self.head.len() + self.info
-    }
-}
-
-const POSE2: &[&str] = &["id", "x", "y", "theta"];
-const EDGE2: &[&str] = &["from", "to", "x", "y", "theta"];
-const POSE3Q: &[&str] = &["id", "x", "y", "z", "qx", "qy", "qz", "qw"];
-const EDGE3Q: &[&str] = &["from", "to", "x", "y", "z", "qx", "qy", "qz", "qw"];
-const POINT2: &[&str] = &["id", "x", "y"];
-const POINT3: &[&str] = &["id", "x", "y", "z"];
-const EDGE_XY: &[&str] = &["from", "to", "x", "y"];
-const EDGE_XYZ: &[&str] = &["from", "to", "offset", "x", "y", "z"];
-const POSE3E: &[&str] = &["id", "x", "y", "z", "roll", "pitch", "yaw"];
-const EDGE3E: &[&str] = &["from", "to", "x", "y", "z", "roll", "pitch", "yaw"];
-const SWITCH: &[&str] = &["id", "value"];
-const SWITCH_PRIOR: &[&str] = &["switch", "prior", "information"];
-const EDGE2_SWITCHABLE: &[&str] = &["from", "to", "switch", "x", "y", "theta"];
-const EDGE3Q_SWITCHABLE: &[&str] = &[
-    "from", "to", "switch", "x", "y", "z", "qx", "qy", "qz", "qw",
-];
-const EDGE2_MAXMIX: &[&str] = &["from", "to", "weight", "x", "y", "theta"];
-
 /// One line's fields, with the messages' vocabulary.
-struct Record<'a> {
+pub(super) struct Record<'a> {
     name: &'a str,
-    line: usize,
-    tag: &'a str,
-    fields: Vec<&'a str>,
-    layout: &'static Layout,
+    pub(super) line: usize,
+    /// The tag as the file spells it.
+    pub(super) tag: &'a str,
+    pub(super) fields: Vec<&'a str>,
+    spec: &'static TagSpec,
 }
 
 impl Record<'_> {
     fn field_name(&self, k: usize) -> String {
-        match self.layout.head.get(k) {
+        match self.spec.head.get(k) {
             Some(name) => (*name).to_owned(),
-            None => format!("information[{}]", k - self.layout.head.len()),
+            None => format!("information[{}]", k - self.spec.head.len()),
         }
     }
 
-    fn error(&self, field: Option<String>, kind: FileErrorKind) -> FileError {
+    pub(super) fn error(&self, field: Option<String>, kind: FileErrorKind) -> FileError {
         FileError::new(self.name, self.line, field, kind)
     }
 
-    fn field_error(&self, k: usize, kind: FileErrorKind) -> FileError {
+    pub(super) fn field_error(&self, k: usize, kind: FileErrorKind) -> FileError {
         self.error(Some(self.field_name(k)), kind)
     }
 
@@ -135,8 +110,8 @@ impl Record<'_> {
         })
     }
 
-    fn id(&self, k: usize) -> Result<u64, FileError> {
-        let text = self.text(k, self.field_name(k), self.layout.len())?;
+    pub(super) fn id(&self, k: usize) -> Result<u64, FileError> {
+        let text = self.text(k, self.field_name(k), self.spec.len())?;
         text.parse().map_err(|_| {
             self.field_error(
                 k,
@@ -147,8 +122,8 @@ impl Record<'_> {
         })
     }
 
-    fn num(&self, k: usize) -> Result<f64, FileError> {
-        let text = self.text(k, self.field_name(k), self.layout.len())?;
+    pub(super) fn num(&self, k: usize) -> Result<f64, FileError> {
+        let text = self.text(k, self.field_name(k), self.spec.len())?;
         let kind = match text.parse::<f64>() {
             Ok(v) if v.is_finite() => return Ok(v),
             Ok(_) => FileErrorKind::NotFinite {
@@ -161,12 +136,12 @@ impl Record<'_> {
         Err(self.field_error(k, kind))
     }
 
-    fn out_of_range(&self, k: usize, range: &'static str) -> FileError {
+    pub(super) fn out_of_range(&self, k: usize, range: &'static str) -> FileError {
         let text = self.fields.get(k).copied().unwrap_or_default().to_owned();
         self.field_error(k, FileErrorKind::OutOfRange { text, range })
     }
 
-    fn nums<const N: usize>(&self, start: usize) -> Result<[f64; N], FileError> {
+    pub(super) fn nums<const N: usize>(&self, start: usize) -> Result<[f64; N], FileError> {
         let mut out = [0.0; N];
         for (i, v) in out.iter_mut().enumerate() {
             *v = self.num(start + i)?;
@@ -175,26 +150,12 @@ impl Record<'_> {
     }
 
     /// The information numbers, in file order.
-    fn info_numbers(&self) -> Result<Vec<f64>, FileError> {
-        let start = self.layout.head.len();
-        (start..start + self.layout.info)
+    pub(super) fn info_numbers(&self) -> Result<Vec<f64>, FileError> {
+        let start = self.spec.head.len();
+        (start..start + self.spec.info)
             .map(|k| self.num(k))
             .collect()
     }
-}
-
-/// Fills a symmetric n×n matrix from the upper triangle listed row by row (g2o's order).
-fn upper_triangle(n: usize, values: &[f64]) -> DMatrix<f64> {
-    let mut m = DMatrix::zeros(n, n);
-    let mut k = 0;
-    for i in 0..n {
-        for j in i..n {
-            m[(i, j)] = values[k];
-            m[(j, i)] = values[k];
-            k += 1;
-        }
-    }
-    m
 }
 
 /// Warnings, at most [`WARNINGS_PER_KIND`] of each kind listed, the rest counted.
@@ -236,7 +197,7 @@ impl Warnings {
 }
 
 /// The reader's state across lines.
-struct Reader<'a> {
+pub(super) struct Reader<'a> {
     name: &'a str,
     format: Format,
     opts: &'a ReadOptions,
@@ -264,22 +225,7 @@ pub(crate) fn parse(
     opts: &ReadOptions,
     progress: &mut dyn FnMut(u64, u64),
 ) -> Result<Loaded, FileError> {
-    if let Some(offset) = text.bytes().position(|b| b == 0) {
-        let line = 1 + text.as_bytes()[..offset]
-            .iter()
-            .filter(|&&b| b == b'\n')
-            .count();
-        return Err(FileError::new(
-            name,
-            line,
-            None,
-            FileErrorKind::Binary {
-                what: "a NUL byte",
-                offset,
-            },
-        ));
-    }
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let text = decoded_text(text, name)?;
     let mut reader = Reader {
         name,
         format,
@@ -312,288 +258,32 @@ pub(crate) fn parse(
 
 impl<'a> Reader<'a> {
     fn record(&mut self, line: usize, tag: &'a str, fields: Vec<&'a str>) -> Result<(), FileError> {
-        let layout = match (self.format, tag) {
-            (Format::G2o, "VERTEX_SE2") => &Layout {
-                tag: "VERTEX_SE2",
-                head: POSE2,
-                info: 0,
-            },
-            (Format::G2o, "EDGE_SE2") => &Layout {
-                tag: "EDGE_SE2",
-                head: EDGE2,
-                info: 6,
-            },
-            (Format::G2o, "VERTEX_SE3:QUAT") => &Layout {
-                tag: "VERTEX_SE3:QUAT",
-                head: POSE3Q,
-                info: 0,
-            },
-            (Format::G2o, "EDGE_SE3:QUAT") => &Layout {
-                tag: "EDGE_SE3:QUAT",
-                head: EDGE3Q,
-                info: 21,
-            },
-            (Format::G2o, "VERTEX_XY") => &Layout {
-                tag: "VERTEX_XY",
-                head: POINT2,
-                info: 0,
-            },
-            (Format::G2o, "EDGE_SE2_XY") => &Layout {
-                tag: "EDGE_SE2_XY",
-                head: EDGE_XY,
-                info: 3,
-            },
-            (Format::G2o, "VERTEX_TRACKXYZ") => &Layout {
-                tag: "VERTEX_TRACKXYZ",
-                head: POINT3,
-                info: 0,
-            },
-            (Format::G2o, "EDGE_SE3_TRACKXYZ") => &Layout {
-                tag: "EDGE_SE3_TRACKXYZ",
-                head: EDGE_XYZ,
-                info: 6,
-            },
-            (Format::G2o, "VERTEX_SWITCH") => &Layout {
-                tag: "VERTEX_SWITCH",
-                head: SWITCH,
-                info: 0,
-            },
-            (Format::G2o, "EDGE_SWITCH_PRIOR") => &Layout {
-                tag: "EDGE_SWITCH_PRIOR",
-                head: SWITCH_PRIOR,
-                info: 0,
-            },
-            (Format::G2o, "EDGE_SE2_SWITCHABLE") => &Layout {
-                tag: "EDGE_SE2_SWITCHABLE",
-                head: EDGE2_SWITCHABLE,
-                info: 6,
-            },
-            // Vertigo's name and g2o's for the same record.
-            (Format::G2o, "EDGE_SE3_SWITCHABLE" | "EDGE_SE3:QUAT_SWITCHABLE") => &Layout {
-                tag: "EDGE_SE3_SWITCHABLE",
-                head: EDGE3Q_SWITCHABLE,
-                info: 21,
-            },
-            (Format::G2o, "EDGE_SE2_MAXMIX") => &Layout {
-                tag: "EDGE_SE2_MAXMIX",
-                head: EDGE2_MAXMIX,
-                info: 6,
-            },
-            (Format::G2o, "PARAMS_SE3OFFSET") => &Layout {
-                tag: "PARAMS_SE3OFFSET",
-                head: POSE3Q,
-                info: 0,
-            },
-            (Format::Toro, "VERTEX2" | "VERTEX") => &Layout {
-                tag: "VERTEX2",
-                head: POSE2,
-                info: 0,
-            },
-            (Format::Toro, "EDGE2" | "EDGE") => &Layout {
-                tag: "EDGE2",
-                head: EDGE2,
-                info: 6,
-            },
-            (Format::Toro, "VERTEX3") => &Layout {
-                tag: "VERTEX3",
-                head: POSE3E,
-                info: 0,
-            },
-            (Format::Toro, "EDGE3") => &Layout {
-                tag: "EDGE3",
-                head: EDGE3E,
-                info: 21,
-            },
-            (_, "FIX") => &Layout {
-                tag: "FIX",
-                head: &[],
-                info: 0,
-            },
-            _ => {
-                let entry = self.unknown.entry(tag.to_owned()).or_insert((line, 0));
-                entry.1 += 1;
-                return Ok(());
-            }
+        let Some(spec) = records::spec_of(self.format, tag) else {
+            let entry = self.unknown.entry(tag.to_owned()).or_insert((line, 0));
+            entry.1 += 1;
+            return Ok(());
         };
         let rec = Record {
             name: self.name,
             line,
             tag,
             fields,
-            layout,
+            spec,
         };
-        match layout.tag {
-            "FIX" => return self.fix(&rec),
-            "PARAMS_SE3OFFSET" => return self.params_offset(&rec),
-            _ => {}
+        (spec.read)(self, &rec)?;
+        if !spec.variadic {
+            self.extra_fields(&rec);
         }
-        match layout.tag {
-            "VERTEX_SE2" | "VERTEX2" => {
-                let id = rec.id(0)?;
-                let [x, y, theta] = rec.nums(1)?;
-                self.vertex(&rec, id, Vertex::Se2(Se2::new(x, y, theta)))?;
-            }
-            "VERTEX_SE3:QUAT" => {
-                let id = rec.id(0)?;
-                let pose = self.pose_quaternion(&rec, 1)?;
-                self.vertex(&rec, id, Vertex::Se3(pose))?;
-            }
-            "VERTEX3" => {
-                let id = rec.id(0)?;
-                let pose = pose_euler(&rec, 1)?;
-                self.vertex(&rec, id, Vertex::Se3(pose))?;
-            }
-            "VERTEX_XY" => {
-                let id = rec.id(0)?;
-                let [x, y] = rec.nums(1)?;
-                self.vertex(&rec, id, Vertex::Point2(Vector2::new(x, y)))?;
-            }
-            "VERTEX_TRACKXYZ" => {
-                let id = rec.id(0)?;
-                let [x, y, z] = rec.nums(1)?;
-                self.vertex(&rec, id, Vertex::Point3(Vector3::new(x, y, z)))?;
-            }
-            "EDGE_SE2" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let [x, y, theta] = rec.nums(2)?;
-                let info = upper_triangle(3, &rec.info_numbers()?);
-                self.edge(
-                    &rec,
-                    from,
-                    to,
-                    Measurement::Se2(Se2::new(x, y, theta)),
-                    info,
-                    None,
-                )?;
-            }
-            "EDGE2" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let [x, y, theta] = rec.nums(2)?;
-                // TORO lists xx, xy, yy, θθ, xθ, yθ.
-                let v = rec.info_numbers()?;
-                let info = upper_triangle(3, &[v[0], v[1], v[4], v[2], v[5], v[3]]);
-                self.edge(
-                    &rec,
-                    from,
-                    to,
-                    Measurement::Se2(Se2::new(x, y, theta)),
-                    info,
-                    None,
-                )?;
-            }
-            "EDGE_SE3:QUAT" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let pose = self.pose_quaternion(&rec, 2)?;
-                let info = upper_triangle(6, &rec.info_numbers()?);
-                self.edge(&rec, from, to, Measurement::Se3(pose), info, None)?;
-            }
-            "EDGE3" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let pose = pose_euler(&rec, 2)?;
-                let mut info = upper_triangle(6, &rec.info_numbers()?);
-                toro3_to_g2o_information(&mut info);
-                if !info.iter().all(|v| v.is_finite()) {
-                    return Err(rec.error(
-                        Some("information".into()),
-                        FileErrorKind::Inconsistent(
-                            "the information overflows when converted from roll-pitch-yaw to \
-                             g2o's quaternion coordinates (×4)"
-                                .into(),
-                        ),
-                    ));
-                }
-                self.edge(&rec, from, to, Measurement::Se3(pose), info, None)?;
-            }
-            "EDGE_SE2_XY" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let [x, y] = rec.nums(2)?;
-                let info = upper_triangle(2, &rec.info_numbers()?);
-                self.edge(
-                    &rec,
-                    from,
-                    to,
-                    Measurement::Point2(Vector2::new(x, y)),
-                    info,
-                    None,
-                )?;
-            }
-            "EDGE_SE3_TRACKXYZ" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let offset = rec.id(2)?;
-                let [x, y, z] = rec.nums(3)?;
-                let mut point = Vector3::new(x, y, z);
-                let mut info = upper_triangle(3, &rec.info_numbers()?);
-                self.apply_offset(&rec, offset, &mut point, &mut info)?;
-                self.edge(&rec, from, to, Measurement::Point3(point), info, None)?;
-            }
-            "VERTEX_SWITCH" => {
-                let id = rec.id(0)?;
-                let [value] = rec.nums(1)?;
-                self.switch(&rec, id, value)?;
-            }
-            "EDGE_SWITCH_PRIOR" => {
-                let id = rec.id(0)?;
-                let [mean, information] = rec.nums(1)?;
-                if information <= 0.0 {
-                    return Err(
-                        rec.out_of_range(2, "the information of a switch prior must be positive")
-                    );
-                }
-                self.switch_priors.push((id, mean, information, rec.line));
-            }
-            "EDGE_SE2_SWITCHABLE" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let switch = rec.id(2)?;
-                let [x, y, theta] = rec.nums(3)?;
-                let info = upper_triangle(3, &rec.info_numbers()?);
-                self.edge(
-                    &rec,
-                    from,
-                    to,
-                    Measurement::Se2(Se2::new(x, y, theta)),
-                    info,
-                    Some(RobustTag::Switchable { switch }),
-                )?;
-            }
-            "EDGE_SE3_SWITCHABLE" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let switch = rec.id(2)?;
-                let pose = self.pose_quaternion(&rec, 3)?;
-                let info = upper_triangle(6, &rec.info_numbers()?);
-                self.edge(
-                    &rec,
-                    from,
-                    to,
-                    Measurement::Se3(pose),
-                    info,
-                    Some(RobustTag::Switchable { switch }),
-                )?;
-            }
-            "EDGE_SE2_MAXMIX" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let weight = rec.num(2)?;
-                if !(weight > 0.0 && weight <= 1.0) {
-                    return Err(rec.out_of_range(2, "the null-hypothesis weight must be in (0, 1]"));
-                }
-                let [x, y, theta] = rec.nums(3)?;
-                let info = upper_triangle(3, &rec.info_numbers()?);
-                self.edge(
-                    &rec,
-                    from,
-                    to,
-                    Measurement::Se2(Se2::new(x, y, theta)),
-                    info,
-                    Some(RobustTag::MaxMixture { weight }),
-                )?;
-            }
-            _ => {}
-        }
-        self.extra_fields(&rec);
         Ok(())
     }
 
+    /// An `EDGE_SWITCH_PRIOR`, kept until the end because g2o allows records in any order.
+    pub(super) fn switch_prior(&mut self, rec: &Record<'_>, id: u64, mean: f64, information: f64) {
+        self.switch_priors.push((id, mean, information, rec.line));
+    }
+
     fn extra_fields(&mut self, rec: &Record<'_>) {
-        let n = rec.layout.len();
+        let n = rec.spec.len();
         if rec.fields.len() > n {
             self.warnings.push("extra fields", self.name, rec.line, {
                 let extra = rec.fields.len() - n;
@@ -626,7 +316,12 @@ impl<'a> Reader<'a> {
         }
     }
 
-    fn vertex(&mut self, rec: &Record<'_>, id: u64, vertex: Vertex) -> Result<(), FileError> {
+    pub(super) fn vertex(
+        &mut self,
+        rec: &Record<'_>,
+        id: u64,
+        vertex: Vertex,
+    ) -> Result<(), FileError> {
         self.check_dimension(rec, vertex.is_3d())?;
         if let Some(&first_line) = self.vertex_lines.get(&id) {
             return Err(rec.field_error(0, FileErrorKind::DuplicateVertex { id, first_line }));
@@ -637,7 +332,12 @@ impl<'a> Reader<'a> {
     }
 
     /// A switch variable; its id shares the vertices' id space, so it must not repeat one.
-    fn switch(&mut self, rec: &Record<'_>, id: u64, value: f64) -> Result<(), FileError> {
+    pub(super) fn switch(
+        &mut self,
+        rec: &Record<'_>,
+        id: u64,
+        value: f64,
+    ) -> Result<(), FileError> {
         if let Some(&first_line) = self.vertex_lines.get(&id) {
             return Err(rec.field_error(0, FileErrorKind::DuplicateVertex { id, first_line }));
         }
@@ -653,7 +353,7 @@ impl<'a> Reader<'a> {
         Ok(())
     }
 
-    fn edge(
+    pub(super) fn edge(
         &mut self,
         rec: &Record<'_>,
         from: u64,
@@ -711,7 +411,7 @@ impl<'a> Reader<'a> {
         Ok(())
     }
 
-    fn fix(&mut self, rec: &Record<'_>) -> Result<(), FileError> {
+    pub(super) fn fix(&mut self, rec: &Record<'_>) -> Result<(), FileError> {
         let name = |k: usize| format!("id[{k}]");
         if rec.fields.is_empty() {
             return Err(rec.error(
@@ -738,7 +438,7 @@ impl<'a> Reader<'a> {
         Ok(())
     }
 
-    fn params_offset(&mut self, rec: &Record<'_>) -> Result<(), FileError> {
+    pub(super) fn params_offset(&mut self, rec: &Record<'_>) -> Result<(), FileError> {
         let id = rec.id(0)?;
         let offset = self.pose_quaternion(rec, 1)?;
         if let Some((_, first)) = self.offsets.get(&id) {
@@ -750,14 +450,13 @@ impl<'a> Reader<'a> {
             ));
         }
         self.offsets.insert(id, (offset, rec.line));
-        self.extra_fields(rec);
         Ok(())
     }
 
     /// Folds a g2o sensor offset into an `EDGE_SE3_TRACKXYZ` measurement, which g2o expresses
     /// in the sensor frame (pose ∘ offset): in the pose frame the point is offset · p and the
     /// information R I Rᵀ.
-    fn apply_offset(
+    pub(super) fn apply_offset(
         &mut self,
         rec: &Record<'_>,
         id: u64,
@@ -804,7 +503,11 @@ impl<'a> Reader<'a> {
     }
 
     /// x y z qx qy qz qw from field `start` on.
-    fn pose_quaternion(&mut self, rec: &Record<'_>, start: usize) -> Result<Se3, FileError> {
+    pub(super) fn pose_quaternion(
+        &mut self,
+        rec: &Record<'_>,
+        start: usize,
+    ) -> Result<Se3, FileError> {
         let [x, y, z] = rec.nums(start)?;
         let q = rec.nums::<4>(start + 3)?;
         let rotation = self.quaternion(rec, q)?;
@@ -1050,36 +753,4 @@ fn check_edge_roles(graph: &PoseGraph, name: &str) -> Result<(), FileError> {
         }
     }
     Ok(())
-}
-
-/// x y z roll pitch yaw from field `start` on, with TORO's R = Rz(yaw) · Ry(pitch) · Rx(roll)
-/// (the rotation about x is applied first).
-fn pose_euler(rec: &Record<'_>, start: usize) -> Result<Se3, FileError> {
-    let [x, y, z, roll, pitch, yaw] = rec.nums(start)?;
-    let q = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
-    Ok(Se3::from_parts(
-        So3::from_unit_quaternion(q),
-        Vector3::new(x, y, z),
-    ))
-}
-
-/// TORO's 3D information is per (x, y, z, roll, pitch, yaw); g2o's rotation coordinates are
-/// the quaternion's vector part, about half the small-angle (roll, pitch, yaw). With
-/// e_toro = D e_g2o, D = diag(1, 1, 1, 2, 2, 2), the g2o information is D I D: rotation block
-/// ×4, mixed blocks ×2. Scaling by powers of two is exact, so the conversion round-trips.
-pub(crate) fn toro3_to_g2o_information(m: &mut DMatrix<f64>) {
-    for i in 0..6 {
-        for j in 0..6 {
-            let f = if i >= 3 { 2.0 } else { 1.0 } * if j >= 3 { 2.0 } else { 1.0 };
-            m[(i, j)] *= f;
-        }
-    }
-}
-
-/// The inverse of [`toro3_to_g2o_information`].
-pub(crate) fn g2o_to_toro3_information(m: &DMatrix<f64>) -> DMatrix<f64> {
-    DMatrix::from_fn(6, 6, |i, j| {
-        let f = if i >= 3 { 0.5 } else { 1.0 } * if j >= 3 { 0.5 } else { 1.0 };
-        m[(i, j)] * f
-    })
 }

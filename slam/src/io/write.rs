@@ -6,13 +6,12 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
-use nalgebra::DMatrix;
 use sextant_manifolds::{Se2, So2};
 
 use super::Format;
 use super::error::{FileError, FileErrorKind};
-use super::read::g2o_to_toro3_information;
-use crate::graph::{Edge, Measurement, PoseGraph, RobustTag, Vertex};
+use super::records::{self, Item};
+use crate::graph::{Edge, Measurement, PoseGraph, RobustTag};
 
 /// An f64 printed so that it parses back to the same bits: Rust's shortest round-trip digits,
 /// in exponent form only where the plain form would be long (|x| < 1e-5 or ≥ 1e16).
@@ -69,28 +68,17 @@ pub(crate) fn heading(r: &So2) -> f64 {
 /// within an ulp or two, and ± 2π adds the rounding of 2π itself.
 const HEADING_SEARCH_ULPS: usize = 16;
 
-fn xyt(p: &Se2) -> [f64; 3] {
+pub(super) fn xyt(p: &Se2) -> [f64; 3] {
     let t = p.translation();
     [t.x, t.y, heading(p.rotation())]
 }
 
 /// Writes numbers separated by single spaces, each preceded by a space.
-fn nums(w: &mut dyn Write, values: &[f64]) -> std::io::Result<()> {
+pub(super) fn nums(w: &mut dyn Write, values: &[f64]) -> std::io::Result<()> {
     for &v in values {
         write!(w, " {}", Num(v))?;
     }
     Ok(())
-}
-
-fn upper_triangle(m: &DMatrix<f64>) -> Vec<f64> {
-    let n = m.nrows();
-    let mut out = Vec::with_capacity(n * (n + 1) / 2);
-    for i in 0..n {
-        for j in i..n {
-            out.push(m[(i, j)]);
-        }
-    }
-    out
 }
 
 /// Writes `graph` in `format` to `out`; `name` is used in error messages. The graph is
@@ -103,60 +91,63 @@ pub(crate) fn write_to(
 ) -> Result<(), FileError> {
     graph
         .validate()
-        .map_err(|e| FileError::new(name, 0, None, FileErrorKind::Unwritable(e.to_string())))?;
-    let io = |e: std::io::Error| {
+        .map_err(|e| unwritable(name, e.to_string()))?;
+    match format {
+        Format::G2o => write_g2o(graph, out, name),
+        Format::Toro => write_toro(graph, out, name),
+    }
+}
+
+fn unwritable(name: &str, message: String) -> FileError {
+    FileError::new(name, 0, None, FileErrorKind::Unwritable(message))
+}
+
+fn write_error(name: &str) -> impl Fn(std::io::Error) -> FileError + '_ {
+    move |source| {
         FileError::new(
             name,
             0,
             None,
             FileErrorKind::Io {
                 op: "cannot write",
-                source: e,
+                source,
             },
         )
-    };
-    match format {
-        Format::G2o => {
-            // Checked before anything is written, so that no writer is left with half a file.
-            let tags = graph
-                .edges
-                .iter()
-                .map(g2o_edge_tag)
-                .collect::<Result<Vec<_>, _>>()
-                .map_err(|m| FileError::new(name, 0, None, FileErrorKind::Unwritable(m)))?;
-            write_g2o(graph, &tags, out).map_err(io)
-        }
-        Format::Toro => write_toro(graph, out, name),
     }
 }
 
-/// The g2o tag of an edge, with Vertigo's tags for robust edges; an error for robust edges
-/// that no record can hold.
-fn g2o_edge_tag(e: &Edge) -> Result<&'static str, String> {
-    match (e.robust, &e.measurement) {
-        (None, m) => Ok(m.g2o_tag()),
-        (Some(RobustTag::Switchable { .. }), Measurement::Se2(_)) => Ok("EDGE_SE2_SWITCHABLE"),
-        (Some(RobustTag::Switchable { .. }), Measurement::Se3(_)) => Ok("EDGE_SE3_SWITCHABLE"),
-        (Some(RobustTag::MaxMixture { .. }), Measurement::Se2(_)) => Ok("EDGE_SE2_MAXMIX"),
-        (Some(tag), m) => Err(format!(
-            "edge {} → {} is a {} {}, which no g2o record holds (Vertigo's records are for \
-             switchable SE(2) and SE(3) edges and max-mixture SE(2) edges)",
-            e.from,
-            e.to,
-            match tag {
-                RobustTag::Switchable { .. } => "switchable",
-                RobustTag::MaxMixture { .. } => "max-mixture",
-            },
-            m.g2o_tag()
-        )),
-    }
+/// Why no g2o record holds a robust edge.
+fn no_g2o_record(e: &Edge) -> String {
+    let kind = match e.robust {
+        Some(RobustTag::Switchable { .. }) => "switchable",
+        Some(RobustTag::MaxMixture { .. }) => "max-mixture",
+        None => "plain",
+    };
+    format!(
+        "edge {} → {} is a {kind} {}, which no g2o record holds (Vertigo's records are for \
+         switchable SE(2) and SE(3) edges and max-mixture SE(2) edges)",
+        e.from,
+        e.to,
+        e.measurement.g2o_tag()
+    )
 }
 
 /// Writes the graph in g2o's format, robust records in Vertigo's layout: the vertices, then the
 /// switches (`VERTEX_SWITCH id value`) and their priors (`EDGE_SWITCH_PRIOR id mean
 /// information`), `FIX`, and the edges in order, a switchable edge's switch id after its `to`
-/// and a max-mixture edge's weight in the same place. `tags` are the edges' tags.
-fn write_g2o(graph: &PoseGraph, tags: &[&str], w: &mut dyn Write) -> std::io::Result<()> {
+/// and a max-mixture edge's weight in the same place.
+fn write_g2o(graph: &PoseGraph, w: &mut dyn Write, name: &str) -> Result<(), FileError> {
+    // Every edge's record is found before anything is written, so that no writer is left
+    // with half a file.
+    let edges = graph
+        .edges
+        .iter()
+        .map(|e| {
+            records::holder(Format::G2o, &Item::Edge(e))
+                .ok_or_else(|| unwritable(name, no_g2o_record(e)))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut out = Lines::new(Format::G2o, w, name);
     if graph
         .edges
         .iter()
@@ -164,164 +155,103 @@ fn write_g2o(graph: &PoseGraph, tags: &[&str], w: &mut dyn Write) -> std::io::Re
     {
         // EDGE_SE3_TRACKXYZ refers to a sensor offset; measurements are kept in the pose
         // frame, so they all use the identity.
-        writeln!(w, "PARAMS_SE3OFFSET 0 0 0 0 0 0 0 1")?;
+        out.item(&Item::IdentityOffset, || "the sensor offset".into())?;
     }
-    for (&id, v) in &graph.vertices {
-        write!(w, "{} {id}", v.g2o_tag())?;
-        match v {
-            Vertex::Se2(p) => nums(w, &xyt(p))?,
-            Vertex::Se3(p) => nums(w, &p.to_translation_quaternion())?,
-            Vertex::Point2(p) => nums(w, p.as_slice())?,
-            Vertex::Point3(p) => nums(w, p.as_slice())?,
-        }
-        writeln!(w)?;
-    }
+    out.vertices(graph)?;
     for (&id, s) in &graph.switches {
-        writeln!(w, "VERTEX_SWITCH {id} {}", Num(s.value))?;
+        out.item(&Item::Switch(id, s), || format!("switch {id}"))?;
     }
     for (&id, s) in &graph.switches {
         if let Some((mean, information)) = s.prior {
-            writeln!(
-                w,
-                "EDGE_SWITCH_PRIOR {id} {} {}",
-                Num(mean),
-                Num(information)
-            )?;
+            let prior = Item::SwitchPrior(id, mean, information);
+            out.item(&prior, || format!("the prior of switch {id}"))?;
         }
     }
-    for id in &graph.fixed {
-        writeln!(w, "FIX {id}")?;
-    }
-    for (e, tag) in graph.edges.iter().zip(tags) {
-        write!(w, "{tag} {} {}", e.from, e.to)?;
-        match e.robust {
-            Some(RobustTag::Switchable { switch }) => write!(w, " {switch}")?,
-            Some(RobustTag::MaxMixture { weight }) => nums(w, &[weight])?,
-            None => {}
-        }
-        match &e.measurement {
-            Measurement::Se2(p) => nums(w, &xyt(p))?,
-            Measurement::Se3(p) => nums(w, &p.to_translation_quaternion())?,
-            Measurement::Point2(p) => nums(w, p.as_slice())?,
-            Measurement::Point3(p) => {
-                write!(w, " 0")?;
-                nums(w, p.as_slice())?;
-            }
-        }
-        nums(w, &upper_triangle(&e.information))?;
-        writeln!(w)?;
+    out.fixed(graph)?;
+    for (e, spec) in graph.edges.iter().zip(edges) {
+        spec.write_line(&Item::Edge(e), out.w)
+            .map_err(write_error(name))?;
     }
     Ok(())
 }
 
+/// A writer of records of one format.
+struct Lines<'w, 'n> {
+    format: Format,
+    w: &'w mut dyn Write,
+    name: &'n str,
+}
+
+impl<'w, 'n> Lines<'w, 'n> {
+    fn new(format: Format, w: &'w mut dyn Write, name: &'n str) -> Self {
+        Self { format, w, name }
+    }
+
+    /// Writes `item` with the record that holds it; `what` says what it is when the format
+    /// has no such record.
+    fn item(&mut self, item: &Item<'_>, what: impl FnOnce() -> String) -> Result<(), FileError> {
+        let Some(spec) = records::holder(self.format, item) else {
+            let message = match self.format {
+                Format::G2o => format!("g2o has no record for {}", what()),
+                Format::Toro => format!("TORO has no landmarks, and {}; write it as g2o", what()),
+            };
+            return Err(unwritable(self.name, message));
+        };
+        spec.write_line(item, self.w)
+            .map_err(write_error(self.name))
+    }
+
+    fn vertices(&mut self, graph: &PoseGraph) -> Result<(), FileError> {
+        for (&id, v) in &graph.vertices {
+            self.item(&Item::Vertex(id, v), || {
+                format!("vertex {id} is a {}", v.g2o_tag())
+            })?;
+        }
+        Ok(())
+    }
+
+    fn fixed(&mut self, graph: &PoseGraph) -> Result<(), FileError> {
+        for &id in &graph.fixed {
+            self.item(&Item::Fix(id), || format!("FIX {id}"))?;
+        }
+        Ok(())
+    }
+}
+
+/// Writes the graph in TORO's format: vertices, `FIX`, edges. TORO has no landmarks, switches
+/// or robust edges.
 fn write_toro(graph: &PoseGraph, w: &mut dyn Write, name: &str) -> Result<(), FileError> {
-    let io = |e: std::io::Error| {
-        FileError::new(
-            name,
-            0,
-            None,
-            FileErrorKind::Io {
-                op: "cannot write",
-                source: e,
-            },
-        )
-    };
-    let unwritable = |what: String| {
-        FileError::new(
-            name,
-            0,
-            None,
-            FileErrorKind::Unwritable(format!(
-                "TORO has no landmarks, and {what}; write it as g2o"
-            )),
-        )
-    };
     if let Some(&id) = graph.switches.keys().next() {
-        return Err(FileError::new(
+        return Err(unwritable(
             name,
-            0,
-            None,
-            FileErrorKind::Unwritable(format!(
-                "TORO has no switch variables, and {id} is one; write it as g2o"
-            )),
+            format!("TORO has no switch variables, and {id} is one; write it as g2o"),
         ));
     }
     if let Some(e) = graph.edges.iter().find(|e| e.robust.is_some()) {
-        return Err(FileError::new(
+        return Err(unwritable(
             name,
-            0,
-            None,
-            FileErrorKind::Unwritable(format!(
+            format!(
                 "TORO has no switchable or max-mixture edges, and edge {} → {} is one; write it \
                  as g2o",
                 e.from, e.to
-            )),
+            ),
         ));
     }
-    for (&id, v) in &graph.vertices {
-        match v {
-            Vertex::Se2(p) => {
-                write!(w, "VERTEX2 {id}").map_err(io)?;
-                nums(w, &xyt(p)).map_err(io)?;
-            }
-            Vertex::Se3(p) => {
-                write!(w, "VERTEX3 {id}").map_err(io)?;
-                nums(w, &euler_pose(p)).map_err(io)?;
-            }
-            Vertex::Point2(_) | Vertex::Point3(_) => {
-                return Err(unwritable(format!("vertex {id} is a {}", v.g2o_tag())));
-            }
-        }
-        writeln!(w).map_err(io)?;
-    }
+    let mut out = Lines::new(Format::Toro, w, name);
+    out.vertices(graph)?;
     // TORO itself ignores lines it does not know, so FIX costs it nothing and keeps the gauge.
-    for id in &graph.fixed {
-        writeln!(w, "FIX {id}").map_err(io)?;
-    }
+    out.fixed(graph)?;
     for e in &graph.edges {
-        write_toro_edge(w, e).map_err(io)?.map_or(Ok(()), |tag| {
-            Err(unwritable(format!("edge {} → {} is a {tag}", e.from, e.to)))
+        out.item(&Item::Edge(e), || {
+            format!(
+                "edge {} → {} is a {}",
+                e.from,
+                e.to,
+                e.measurement.g2o_tag()
+            )
         })?;
     }
     Ok(())
-}
-
-/// Writes one TORO edge; `Ok(Some(tag))` if TORO cannot store it (nothing written then).
-fn write_toro_edge(w: &mut dyn Write, e: &Edge) -> std::io::Result<Option<&'static str>> {
-    let i = &e.information;
-    match &e.measurement {
-        Measurement::Se2(p) => {
-            write!(w, "EDGE2 {} {}", e.from, e.to)?;
-            nums(w, &xyt(p))?;
-            // TORO's order: xx, xy, yy, θθ, xθ, yθ.
-            nums(
-                w,
-                &[
-                    i[(0, 0)],
-                    i[(0, 1)],
-                    i[(1, 1)],
-                    i[(2, 2)],
-                    i[(0, 2)],
-                    i[(1, 2)],
-                ],
-            )?;
-        }
-        Measurement::Se3(p) => {
-            write!(w, "EDGE3 {} {}", e.from, e.to)?;
-            nums(w, &euler_pose(p))?;
-            nums(w, &upper_triangle(&g2o_to_toro3_information(i)))?;
-        }
-        m @ (Measurement::Point2(_) | Measurement::Point3(_)) => return Ok(Some(m.g2o_tag())),
-    }
-    writeln!(w)?;
-    Ok(None)
-}
-
-/// x y z roll pitch yaw with TORO's R = Rz(yaw) · Ry(pitch) · Rx(roll).
-fn euler_pose(p: &sextant_manifolds::Se3) -> [f64; 6] {
-    let t = p.translation();
-    let (roll, pitch, yaw) = p.rotation().quaternion().euler_angles();
-    [t.x, t.y, t.z, roll, pitch, yaw]
 }
 
 /// Writes `path` through a temporary file in the same directory that is renamed over `path`

@@ -3,7 +3,7 @@
 //!
 //! ```no_run
 //! use std::path::Path;
-//! use sextant_slam::io::librsf::read_librsf;
+//! use sextant_slam::datasets::librsf::read_librsf;
 //!
 //! let data = read_librsf(Path::new("Ranging_Simulation/M3500_heavy-tailed_Input.txt"))?;
 //! println!("{} odometry, {} ranges", data.odometry.len(), data.ranges.len());
@@ -61,8 +61,7 @@ use std::path::Path;
 
 use nalgebra::Vector2;
 
-use super::error::{FileError, FileErrorKind};
-use super::read::{as_text, lines};
+use crate::io::{FileError, FileErrorKind, as_text, decoded_text, lines};
 
 /// A 2D odometry measurement (`odom2`): velocities in the robot frame and their variances.
 ///
@@ -194,19 +193,7 @@ pub fn read_librsf(path: &Path) -> Result<LibRsfData, FileError> {
 /// Parses libRSF text; `path_for_errors` names the file in errors.
 pub fn parse_librsf(text: &str, path_for_errors: &Path) -> Result<LibRsfData, FileError> {
     let name = path_for_errors.display().to_string();
-    // `as_text` is not called on text already decoded, so a NUL byte is caught here.
-    if let Some(offset) = text.bytes().position(|b| b == 0) {
-        let line = 1 + text.as_bytes()[..offset]
-            .iter()
-            .filter(|&&b| b == b'\n')
-            .count();
-        let kind = FileErrorKind::Binary {
-            what: "a NUL byte",
-            offset,
-        };
-        return Err(FileError::new(&name, line, None, kind));
-    }
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let text = decoded_text(text, &name)?;
     let mut data = LibRsfData::default();
     for (line, _, content) in lines(text) {
         let mut tokens = content.split_whitespace();
@@ -218,79 +205,11 @@ pub fn parse_librsf(text: &str, path_for_errors: &Path) -> Result<LibRsfData, Fi
             fields: tokens.collect(),
         };
         match tag {
-            "odom2" => {
-                rec.check_len(ODOM2, ODOM2.len())?;
-                let [time, vx, vy, turn_rate] = rec.nums::<4>(ODOM2, 0)?;
-                data.odometry.push(Odometry2 {
-                    line,
-                    time,
-                    vx,
-                    vy,
-                    turn_rate,
-                    variance: [
-                        rec.variance(ODOM2, 4)?,
-                        rec.variance(ODOM2, 5)?,
-                        rec.variance(ODOM2, 6)?,
-                    ],
-                });
-            }
-            "range2" => {
-                // The readme lists 6 numbers, the ranging files have 7 (see the module docs).
-                rec.check_len(RANGE2, RANGE2.len() - 1)?;
-                let [time, range] = rec.nums::<2>(RANGE2, 0)?;
-                let variance = rec.variance(RANGE2, 2)?;
-                let [x, y] = rec.nums::<2>(RANGE2, 3)?;
-                let module_id = rec.module_id(5)?;
-                let column8 = if rec.fields.len() > 6 {
-                    Some(rec.num(RANGE2, 6)?)
-                } else {
-                    None
-                };
-                data.ranges.push(Range2 {
-                    line,
-                    time,
-                    range,
-                    variance,
-                    module: Vector2::new(x, y),
-                    module_id,
-                    column8,
-                });
-            }
-            "loop" => {
-                rec.check_len(LOOP, LOOP.len())?;
-                let [time, time_ref, similarity] = rec.nums::<3>(LOOP, 0)?;
-                if !(0.0..=1.0).contains(&similarity) {
-                    return Err(rec.out_of_range(LOOP, 2, "a similarity is in [0, 1]"));
-                }
-                data.loops.push(LoopCandidate {
-                    line,
-                    time,
-                    time_ref,
-                    similarity,
-                });
-            }
-            "point2" => {
-                rec.check_len(POINT2, POINT2.len())?;
-                let [time, x, y, xx, xy, yx, yy] = rec.nums::<7>(POINT2, 0)?;
-                for (k, v) in [(3, xx), (6, yy)] {
-                    if v < 0.0 {
-                        return Err(rec.out_of_range(POINT2, k, "a variance cannot be negative"));
-                    }
-                }
-                data.points.push(Point2 {
-                    line,
-                    time,
-                    position: Vector2::new(x, y),
-                    covariance: [xx, xy, yx, yy],
-                });
-            }
-            "angle" => {
-                rec.check_len(ANGLE, ANGLE.len())?;
-                data.angles.push(Angle {
-                    line,
-                    values: rec.nums::<3>(ANGLE, 0)?,
-                });
-            }
+            "odom2" => data.odometry.push(odom2(&rec)?),
+            "range2" => data.ranges.push(range2(&rec)?),
+            "loop" => data.loops.push(loop_candidate(&rec)?),
+            "point2" => data.points.push(point2(&rec)?),
+            "angle" => data.angles.push(angle(&rec)?),
             _ => {
                 let message = format!(
                     "`{tag}` is not a libRSF record type this reader knows \
@@ -304,6 +223,84 @@ pub fn parse_librsf(text: &str, path_for_errors: &Path) -> Result<LibRsfData, Fi
         return Err(FileError::new(&name, 0, None, FileErrorKind::Empty));
     }
     Ok(data)
+}
+
+fn odom2(rec: &Record<'_>) -> Result<Odometry2, FileError> {
+    rec.check_len(ODOM2, ODOM2.len())?;
+    let [time, vx, vy, turn_rate] = rec.nums::<4>(ODOM2, 0)?;
+    Ok(Odometry2 {
+        line: rec.line,
+        time,
+        vx,
+        vy,
+        turn_rate,
+        variance: [
+            rec.variance(ODOM2, 4)?,
+            rec.variance(ODOM2, 5)?,
+            rec.variance(ODOM2, 6)?,
+        ],
+    })
+}
+
+fn range2(rec: &Record<'_>) -> Result<Range2, FileError> {
+    // The readme lists 6 numbers, the ranging files have 7 (see the module docs).
+    rec.check_len(RANGE2, RANGE2.len() - 1)?;
+    let [time, range] = rec.nums::<2>(RANGE2, 0)?;
+    let variance = rec.variance(RANGE2, 2)?;
+    let [x, y] = rec.nums::<2>(RANGE2, 3)?;
+    let module_id = rec.module_id(5)?;
+    let column8 = if rec.fields.len() > 6 {
+        Some(rec.num(RANGE2, 6)?)
+    } else {
+        None
+    };
+    Ok(Range2 {
+        line: rec.line,
+        time,
+        range,
+        variance,
+        module: Vector2::new(x, y),
+        module_id,
+        column8,
+    })
+}
+
+fn loop_candidate(rec: &Record<'_>) -> Result<LoopCandidate, FileError> {
+    rec.check_len(LOOP, LOOP.len())?;
+    let [time, time_ref, similarity] = rec.nums::<3>(LOOP, 0)?;
+    if !(0.0..=1.0).contains(&similarity) {
+        return Err(rec.out_of_range(LOOP, 2, "a similarity is in [0, 1]"));
+    }
+    Ok(LoopCandidate {
+        line: rec.line,
+        time,
+        time_ref,
+        similarity,
+    })
+}
+
+fn point2(rec: &Record<'_>) -> Result<Point2, FileError> {
+    rec.check_len(POINT2, POINT2.len())?;
+    let [time, x, y, xx, xy, yx, yy] = rec.nums::<7>(POINT2, 0)?;
+    for (k, v) in [(3, xx), (6, yy)] {
+        if v < 0.0 {
+            return Err(rec.out_of_range(POINT2, k, "a variance cannot be negative"));
+        }
+    }
+    Ok(Point2 {
+        line: rec.line,
+        time,
+        position: Vector2::new(x, y),
+        covariance: [xx, xy, yx, yy],
+    })
+}
+
+fn angle(rec: &Record<'_>) -> Result<Angle, FileError> {
+    rec.check_len(ANGLE, ANGLE.len())?;
+    Ok(Angle {
+        line: rec.line,
+        values: rec.nums::<3>(ANGLE, 0)?,
+    })
 }
 
 const ODOM2: &[&str] = &[
