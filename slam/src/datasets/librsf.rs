@@ -61,7 +61,7 @@ use std::path::Path;
 
 use nalgebra::Vector2;
 
-use crate::io::{FileError, FileErrorKind, as_text, decoded_text, lines};
+use crate::io::{FileError, FileErrorKind, as_text, decoded_text, finite_number, lines};
 
 /// A 2D odometry measurement (`odom2`): velocities in the robot frame and their variances.
 ///
@@ -368,17 +368,7 @@ impl Record<'_> {
     }
 
     fn num(&self, names: &[&str], k: usize) -> Result<f64, FileError> {
-        let text = self.fields[k];
-        let kind = match text.parse::<f64>() {
-            Ok(v) if v.is_finite() => return Ok(v),
-            Ok(_) => FileErrorKind::NotFinite {
-                text: text.to_owned(),
-            },
-            Err(_) => FileErrorKind::NotANumber {
-                text: text.to_owned(),
-            },
-        };
-        Err(self.error(Some(names[k].to_owned()), kind))
+        finite_number(self.fields[k]).map_err(|kind| self.error(Some(names[k].to_owned()), kind))
     }
 
     fn nums<const N: usize>(&self, names: &[&str], start: usize) -> Result<[f64; N], FileError> {

@@ -106,7 +106,7 @@ use std::path::Path;
 
 pub use error::{FileError, FileErrorKind, Warning};
 pub use read::QUATERNION_WARN_TOLERANCE;
-pub(crate) use read::{as_text, decoded_text, lines};
+pub(crate) use read::{as_text, decoded_text, finite_number, lines};
 pub use trajectory::{
     read_poses_xyt, read_trajectory, se2_to_se3, trajectory, write_kitti, write_tum,
 };

@@ -7,7 +7,7 @@ use nalgebra::{DMatrix, Quaternion, UnitQuaternion, Vector3};
 use sextant_manifolds::{LieGroup, Se3, So3};
 
 use super::error::{FileError, FileErrorKind, Warning};
-use super::records::{self, TagSpec};
+use super::records::{self, Layout};
 use super::{Format, Loaded, ReadOptions};
 use crate::graph::{
     Edge, Measurement, PoseGraph, RobustTag, Switch, Vertex, describe_spectrum,
@@ -51,6 +51,19 @@ pub(crate) fn decoded_text<'a>(text: &'a str, name: &str) -> Result<&'a str, Fil
     as_text(text.as_bytes(), name)
 }
 
+/// A field that must be a finite number.
+pub(crate) fn finite_number(text: &str) -> Result<f64, FileErrorKind> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err(FileErrorKind::NotFinite {
+            text: text.to_owned(),
+        }),
+        Err(_) => Err(FileErrorKind::NotANumber {
+            text: text.to_owned(),
+        }),
+    }
+}
+
 /// The lines of `text` with their 1-based numbers and end offsets, comments removed. Lines end
 /// at `\n` (a `\r` before it is whitespace like any other); a file with `\r` but no `\n` is
 /// taken to use old Mac line ends.
@@ -78,14 +91,14 @@ pub(super) struct Record<'a> {
     /// The tag as the file spells it.
     pub(super) tag: &'a str,
     pub(super) fields: Vec<&'a str>,
-    spec: &'static TagSpec,
+    layout: &'static Layout,
 }
 
 impl Record<'_> {
     fn field_name(&self, k: usize) -> String {
-        match self.spec.head.get(k) {
+        match self.layout.head.get(k) {
             Some(name) => (*name).to_owned(),
-            None => format!("information[{}]", k - self.spec.head.len()),
+            None => format!("information[{}]", k - self.layout.head.len()),
         }
     }
 
@@ -111,7 +124,7 @@ impl Record<'_> {
     }
 
     pub(super) fn id(&self, k: usize) -> Result<u64, FileError> {
-        let text = self.text(k, self.field_name(k), self.spec.len())?;
+        let text = self.text(k, self.field_name(k), self.layout.len())?;
         text.parse().map_err(|_| {
             self.field_error(
                 k,
@@ -123,17 +136,8 @@ impl Record<'_> {
     }
 
     pub(super) fn num(&self, k: usize) -> Result<f64, FileError> {
-        let text = self.text(k, self.field_name(k), self.spec.len())?;
-        let kind = match text.parse::<f64>() {
-            Ok(v) if v.is_finite() => return Ok(v),
-            Ok(_) => FileErrorKind::NotFinite {
-                text: text.to_owned(),
-            },
-            Err(_) => FileErrorKind::NotANumber {
-                text: text.to_owned(),
-            },
-        };
-        Err(self.field_error(k, kind))
+        let text = self.text(k, self.field_name(k), self.layout.len())?;
+        finite_number(text).map_err(|kind| self.field_error(k, kind))
     }
 
     pub(super) fn out_of_range(&self, k: usize, range: &'static str) -> FileError {
@@ -151,8 +155,8 @@ impl Record<'_> {
 
     /// The information numbers, in file order.
     pub(super) fn info_numbers(&self) -> Result<Vec<f64>, FileError> {
-        let start = self.spec.head.len();
-        (start..start + self.spec.info)
+        let start = self.layout.head.len();
+        (start..start + self.layout.info)
             .map(|k| self.num(k))
             .collect()
     }
@@ -268,10 +272,10 @@ impl<'a> Reader<'a> {
             line,
             tag,
             fields,
-            spec,
+            layout: &spec.layout,
         };
         (spec.read)(self, &rec)?;
-        if !spec.variadic {
+        if !spec.layout.variadic {
             self.extra_fields(&rec);
         }
         Ok(())
@@ -283,7 +287,7 @@ impl<'a> Reader<'a> {
     }
 
     fn extra_fields(&mut self, rec: &Record<'_>) {
-        let n = rec.spec.len();
+        let n = rec.layout.len();
         if rec.fields.len() > n {
             self.warnings.push("extra fields", self.name, rec.line, {
                 let extra = rec.fields.len() - n;
@@ -560,90 +564,22 @@ impl<'a> Reader<'a> {
             && graph.switches.is_empty()
             && switch_priors.is_empty()
         {
-            if let Some((tag, &(line, _))) = unknown.iter().min_by_key(|(_, (line, _))| *line) {
-                return Err(FileError::new(
-                    name,
-                    0,
-                    None,
-                    FileErrorKind::NothingRecognised {
-                        format: format.name(),
-                        tag: tag.clone(),
-                        line,
-                        count: unknown.values().map(|&(_, count)| count).sum(),
-                    },
-                ));
-            }
-            if fix_lines.is_empty() {
-                return Err(FileError::new(name, 0, None, FileErrorKind::Empty));
-            }
+            nothing_read(name, format, &unknown, fix_lines.is_empty())?;
         }
         attach_switch_priors(&mut graph, &switch_priors, name)?;
         check_switch_references(&graph, name)?;
         if graph.has_vertices() {
-            for e in &graph.edges {
-                for (end, id) in [("from", e.from), ("to", e.to)] {
-                    if !graph.vertices.contains_key(&id) {
-                        return Err(FileError::new(
-                            name,
-                            e.line,
-                            Some(end.into()),
-                            FileErrorKind::UnknownVertex { id },
-                        ));
-                    }
-                }
-                if let Some(message) = graph.endpoint_problem(e) {
-                    return Err(FileError::new(
-                        name,
-                        e.line,
-                        None,
-                        FileErrorKind::Inconsistent(message),
-                    ));
-                }
-            }
+            check_edge_ends(&graph, name)?;
         } else {
             check_edge_roles(&graph, name)?;
         }
-        for &(id, line, k) in &fix_lines {
-            if graph.switches.contains_key(&id) {
-                return Err(FileError::new(
-                    name,
-                    line,
-                    Some(format!("id[{k}]")),
-                    FileErrorKind::Inconsistent(format!(
-                        "FIX names switch {id}; fixing switch variables is not supported"
-                    )),
-                ));
-            }
-            if !graph.names(id) {
-                return Err(FileError::new(
-                    name,
-                    line,
-                    Some(format!("id[{k}]")),
-                    FileErrorKind::FixUnknown { id },
-                ));
-            }
-        }
+        check_fixes(&graph, &fix_lines, name)?;
         for (tag, (line, count)) in unknown {
-            let more = if count > 1 {
-                format!(" ({count} lines, the first here)")
-            } else {
-                String::new()
-            };
-            let hint = match (format, tag.as_str()) {
-                (Format::Toro, "EQUIV") => " (TORO's edge merging is not supported)",
-                (Format::G2o, "VERTEX2" | "EDGE2" | "VERTEX3" | "EDGE3") => {
-                    " (a TORO record in a g2o file?)"
-                }
-                (Format::Toro, t) if t.starts_with("VERTEX_") || t.starts_with("EDGE_") => {
-                    " (a g2o record in a TORO file?)"
-                }
-                _ => "",
-            };
             warnings.push(
                 "unknown records",
                 name,
                 line,
-                format!("unknown record `{tag}` ignored{more}{hint}"),
+                unknown_record(format, &tag, count),
             );
         }
         Ok(Loaded {
@@ -652,6 +588,108 @@ impl<'a> Reader<'a> {
             repaired_information: repaired,
         })
     }
+}
+
+/// The error for a file without vertices, edges or switches: nothing but unknown records, or
+/// nothing at all (a file of FIX lines only is left to the FIX check).
+fn nothing_read(
+    name: &str,
+    format: Format,
+    unknown: &BTreeMap<String, (usize, usize)>,
+    no_fix: bool,
+) -> Result<(), FileError> {
+    if let Some((tag, &(line, _))) = unknown.iter().min_by_key(|(_, (line, _))| *line) {
+        return Err(FileError::new(
+            name,
+            0,
+            None,
+            FileErrorKind::NothingRecognised {
+                format: format.name(),
+                tag: tag.clone(),
+                line,
+                count: unknown.values().map(|&(_, count)| count).sum(),
+            },
+        ));
+    }
+    if no_fix {
+        return Err(FileError::new(name, 0, None, FileErrorKind::Empty));
+    }
+    Ok(())
+}
+
+/// In a file with vertices, every edge must join defined vertices of the right kinds.
+fn check_edge_ends(graph: &PoseGraph, name: &str) -> Result<(), FileError> {
+    for e in &graph.edges {
+        for (end, id) in [("from", e.from), ("to", e.to)] {
+            if !graph.vertices.contains_key(&id) {
+                return Err(FileError::new(
+                    name,
+                    e.line,
+                    Some(end.into()),
+                    FileErrorKind::UnknownVertex { id },
+                ));
+            }
+        }
+        if let Some(message) = graph.endpoint_problem(e) {
+            return Err(FileError::new(
+                name,
+                e.line,
+                None,
+                FileErrorKind::Inconsistent(message),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Every FIX id (with its line and position on it) must name a vertex, not a switch.
+fn check_fixes(
+    graph: &PoseGraph,
+    fix_lines: &[(u64, usize, usize)],
+    name: &str,
+) -> Result<(), FileError> {
+    for &(id, line, k) in fix_lines {
+        if graph.switches.contains_key(&id) {
+            return Err(FileError::new(
+                name,
+                line,
+                Some(format!("id[{k}]")),
+                FileErrorKind::Inconsistent(format!(
+                    "FIX names switch {id}; fixing switch variables is not supported"
+                )),
+            ));
+        }
+        if !graph.names(id) {
+            return Err(FileError::new(
+                name,
+                line,
+                Some(format!("id[{k}]")),
+                FileErrorKind::FixUnknown { id },
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The warning for `count` records of the unknown `tag`, with a hint when it belongs to the
+/// other format.
+fn unknown_record(format: Format, tag: &str, count: usize) -> String {
+    let more = if count > 1 {
+        format!(" ({count} lines, the first here)")
+    } else {
+        String::new()
+    };
+    let hint = match (format, tag) {
+        (Format::Toro, "EQUIV") => " (TORO's edge merging is not supported)",
+        (Format::G2o, "VERTEX2" | "EDGE2" | "VERTEX3" | "EDGE3") => {
+            " (a TORO record in a g2o file?)"
+        }
+        (Format::Toro, t) if t.starts_with("VERTEX_") || t.starts_with("EDGE_") => {
+            " (a g2o record in a TORO file?)"
+        }
+        _ => "",
+    };
+    format!("unknown record `{tag}` ignored{more}{hint}")
 }
 
 /// Gives each switch its `EDGE_SWITCH_PRIOR`, in file order: a prior of an undefined switch,

@@ -39,8 +39,8 @@ type ReadFn = for<'a, 'r> fn(&mut Reader<'a>, &Record<'r>) -> Result<(), FileErr
 /// Writes the fields of a record after its tag (each preceded by a space, no line end).
 type WriteFn = fn(&Item<'_>, &mut dyn Write) -> io::Result<()>;
 
-/// Everything about one record tag.
-pub(super) struct TagSpec {
+/// Where a record is and what its fields are called.
+pub(super) struct Layout {
     /// The formats in which the tag is a record.
     pub(super) formats: &'static [Format],
     /// The tag the writer writes and the messages name.
@@ -53,6 +53,49 @@ pub(super) struct TagSpec {
     pub(super) info: usize,
     /// Whether the record takes any number of fields (`FIX`): no "extra fields" warning then.
     pub(super) variadic: bool,
+}
+
+impl Layout {
+    /// `tag` in `formats` with the fields `head` and `info` numbers of information.
+    const fn new(
+        formats: &'static [Format],
+        tag: &'static str,
+        head: &'static [&'static str],
+        info: usize,
+    ) -> Self {
+        Self {
+            formats,
+            tag,
+            aliases: &[],
+            head,
+            info,
+            variadic: false,
+        }
+    }
+
+    /// A record of any number of ids.
+    const fn variadic(formats: &'static [Format], tag: &'static str) -> Self {
+        Self {
+            variadic: true,
+            ..Self::new(formats, tag, &[], 0)
+        }
+    }
+
+    /// The same, also spelt `aliases`.
+    const fn also(self, aliases: &'static [&'static str]) -> Self {
+        Self { aliases, ..self }
+    }
+
+    /// How many fields the record has (FIX: none counted).
+    pub(super) fn len(&self) -> usize {
+        self.head.len() + self.info
+    }
+}
+
+/// Everything about one record tag.
+pub(super) struct TagSpec {
+    /// Its tag and fields.
+    pub(super) layout: Layout,
     /// How a line is read.
     pub(super) read: ReadFn,
     /// Whether the writer stores this item with this tag (the first entry that holds an item
@@ -63,14 +106,9 @@ pub(super) struct TagSpec {
 }
 
 impl TagSpec {
-    /// How many fields the record has (FIX: none counted).
-    pub(super) fn len(&self) -> usize {
-        self.head.len() + self.info
-    }
-
     /// Writes `item` as one line: the tag, its fields, a line end.
     pub(super) fn write_line(&self, item: &Item<'_>, w: &mut dyn Write) -> io::Result<()> {
-        write!(w, "{}", self.tag)?;
+        write!(w, "{}", self.layout.tag)?;
         (self.write)(item, w)?;
         writeln!(w)
     }
@@ -78,14 +116,16 @@ impl TagSpec {
 
 /// The record of `format` spelt `tag` in a file, if the format has one.
 pub(super) fn spec_of(format: Format, tag: &str) -> Option<&'static TagSpec> {
-    TAGS.iter()
-        .find(|s| s.formats.contains(&format) && (s.tag == tag || s.aliases.contains(&tag)))
+    TAGS.iter().find(|s| {
+        let l = &s.layout;
+        l.formats.contains(&format) && (l.tag == tag || l.aliases.contains(&tag))
+    })
 }
 
 /// The record of `format` that stores `item`, if any.
 pub(super) fn holder(format: Format, item: &Item<'_>) -> Option<&'static TagSpec> {
     TAGS.iter()
-        .find(|s| s.formats.contains(&format) && (s.holds)(item))
+        .find(|s| s.layout.formats.contains(&format) && (s.holds)(item))
 }
 
 const G2O: &[Format] = &[Format::G2o];
@@ -113,30 +153,14 @@ const EDGE2_MAXMIX: &[&str] = &["from", "to", "weight", "x", "y", "theta"];
 /// The record table (see the [module docs](self)).
 pub(super) static TAGS: &[TagSpec] = &[
     TagSpec {
-        formats: G2O,
-        tag: "VERTEX_SE2",
-        aliases: &[],
-        head: POSE2,
-        info: 0,
-        variadic: false,
-        read: |r, rec| {
-            let id = rec.id(0)?;
-            let [x, y, theta] = rec.nums(1)?;
-            r.vertex(rec, id, Vertex::Se2(Se2::new(x, y, theta)))
-        },
+        layout: Layout::new(G2O, "VERTEX_SE2", POSE2, 0),
+        // The same record in both formats: id x y θ.
+        read: read_pose2,
         holds: |item| matches!(item, Item::Vertex(_, Vertex::Se2(_))),
-        write: |item, w| match item {
-            Item::Vertex(id, Vertex::Se2(p)) => id_then(w, *id, &xyt(p)),
-            _ => Ok(()),
-        },
+        write: write_pose2,
     },
     TagSpec {
-        formats: G2O,
-        tag: "EDGE_SE2",
-        aliases: &[],
-        head: EDGE2,
-        info: 6,
-        variadic: false,
+        layout: Layout::new(G2O, "EDGE_SE2", EDGE2, 6),
         read: |r, rec| {
             let (from, to) = (rec.id(0)?, rec.id(1)?);
             let [x, y, theta] = rec.nums(2)?;
@@ -148,12 +172,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         write: |item, w| g2o_edge(item, w, |e| e.robust.is_none()),
     },
     TagSpec {
-        formats: G2O,
-        tag: "VERTEX_SE3:QUAT",
-        aliases: &[],
-        head: POSE3Q,
-        info: 0,
-        variadic: false,
+        layout: Layout::new(G2O, "VERTEX_SE3:QUAT", POSE3Q, 0),
         read: |r, rec| {
             let id = rec.id(0)?;
             let pose = r.pose_quaternion(rec, 1)?;
@@ -166,12 +185,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         },
     },
     TagSpec {
-        formats: G2O,
-        tag: "EDGE_SE3:QUAT",
-        aliases: &[],
-        head: EDGE3Q,
-        info: 21,
-        variadic: false,
+        layout: Layout::new(G2O, "EDGE_SE3:QUAT", EDGE3Q, 21),
         read: |r, rec| {
             let (from, to) = (rec.id(0)?, rec.id(1)?);
             let pose = r.pose_quaternion(rec, 2)?;
@@ -182,12 +196,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         write: |item, w| g2o_edge(item, w, |e| e.robust.is_none()),
     },
     TagSpec {
-        formats: G2O,
-        tag: "VERTEX_XY",
-        aliases: &[],
-        head: POINT2,
-        info: 0,
-        variadic: false,
+        layout: Layout::new(G2O, "VERTEX_XY", POINT2, 0),
         read: |r, rec| {
             let id = rec.id(0)?;
             let [x, y] = rec.nums(1)?;
@@ -200,12 +209,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         },
     },
     TagSpec {
-        formats: G2O,
-        tag: "EDGE_SE2_XY",
-        aliases: &[],
-        head: EDGE_XY,
-        info: 3,
-        variadic: false,
+        layout: Layout::new(G2O, "EDGE_SE2_XY", EDGE_XY, 3),
         read: |r, rec| {
             let (from, to) = (rec.id(0)?, rec.id(1)?);
             let [x, y] = rec.nums(2)?;
@@ -217,12 +221,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         write: |item, w| g2o_edge(item, w, |e| e.robust.is_none()),
     },
     TagSpec {
-        formats: G2O,
-        tag: "VERTEX_TRACKXYZ",
-        aliases: &[],
-        head: POINT3,
-        info: 0,
-        variadic: false,
+        layout: Layout::new(G2O, "VERTEX_TRACKXYZ", POINT3, 0),
         read: |r, rec| {
             let id = rec.id(0)?;
             let [x, y, z] = rec.nums(1)?;
@@ -235,12 +234,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         },
     },
     TagSpec {
-        formats: G2O,
-        tag: "EDGE_SE3_TRACKXYZ",
-        aliases: &[],
-        head: EDGE_XYZ,
-        info: 6,
-        variadic: false,
+        layout: Layout::new(G2O, "EDGE_SE3_TRACKXYZ", EDGE_XYZ, 6),
         // g2o's EdgeSE3PointXYZ reads its parameter (sensor offset) id before the
         // measurement; the reader folds the offset in, and the writer refers every edge to
         // the identity offset 0.
@@ -258,12 +252,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         write: |item, w| g2o_edge(item, w, |e| e.robust.is_none()),
     },
     TagSpec {
-        formats: G2O,
-        tag: "VERTEX_SWITCH",
-        aliases: &[],
-        head: SWITCH,
-        info: 0,
-        variadic: false,
+        layout: Layout::new(G2O, "VERTEX_SWITCH", SWITCH, 0),
         read: |r, rec| {
             let id = rec.id(0)?;
             let [value] = rec.nums(1)?;
@@ -276,12 +265,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         },
     },
     TagSpec {
-        formats: G2O,
-        tag: "EDGE_SWITCH_PRIOR",
-        aliases: &[],
-        head: SWITCH_PRIOR,
-        info: 0,
-        variadic: false,
+        layout: Layout::new(G2O, "EDGE_SWITCH_PRIOR", SWITCH_PRIOR, 0),
         read: |r, rec| {
             let id = rec.id(0)?;
             let [mean, information] = rec.nums(1)?;
@@ -302,12 +286,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         },
     },
     TagSpec {
-        formats: G2O,
-        tag: "EDGE_SE2_SWITCHABLE",
-        aliases: &[],
-        head: EDGE2_SWITCHABLE,
-        info: 6,
-        variadic: false,
+        layout: Layout::new(G2O, "EDGE_SE2_SWITCHABLE", EDGE2_SWITCHABLE, 6),
         read: |r, rec| {
             let (from, to) = (rec.id(0)?, rec.id(1)?);
             let switch = rec.id(2)?;
@@ -321,13 +300,9 @@ pub(super) static TAGS: &[TagSpec] = &[
         write: |item, w| g2o_edge(item, w, is_switchable),
     },
     TagSpec {
-        formats: G2O,
         // Vertigo's name; g2o's is the alias.
-        tag: "EDGE_SE3_SWITCHABLE",
-        aliases: &["EDGE_SE3:QUAT_SWITCHABLE"],
-        head: EDGE3Q_SWITCHABLE,
-        info: 21,
-        variadic: false,
+        layout: Layout::new(G2O, "EDGE_SE3_SWITCHABLE", EDGE3Q_SWITCHABLE, 21)
+            .also(&["EDGE_SE3:QUAT_SWITCHABLE"]),
         read: |r, rec| {
             let (from, to) = (rec.id(0)?, rec.id(1)?);
             let switch = rec.id(2)?;
@@ -341,12 +316,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         write: |item, w| g2o_edge(item, w, is_switchable),
     },
     TagSpec {
-        formats: G2O,
-        tag: "EDGE_SE2_MAXMIX",
-        aliases: &[],
-        head: EDGE2_MAXMIX,
-        info: 6,
-        variadic: false,
+        layout: Layout::new(G2O, "EDGE_SE2_MAXMIX", EDGE2_MAXMIX, 6),
         read: |r, rec| {
             let (from, to) = (rec.id(0)?, rec.id(1)?);
             let weight = rec.num(2)?;
@@ -372,23 +342,13 @@ pub(super) static TAGS: &[TagSpec] = &[
         },
     },
     TagSpec {
-        formats: G2O,
-        tag: "PARAMS_SE3OFFSET",
-        aliases: &[],
-        head: POSE3Q,
-        info: 0,
-        variadic: false,
+        layout: Layout::new(G2O, "PARAMS_SE3OFFSET", POSE3Q, 0),
         read: |r, rec| r.params_offset(rec),
         holds: |item| matches!(item, Item::IdentityOffset),
         write: |_, w| write!(w, " 0 0 0 0 0 0 0 1"),
     },
     TagSpec {
-        formats: BOTH,
-        tag: "FIX",
-        aliases: &[],
-        head: &[],
-        info: 0,
-        variadic: true,
+        layout: Layout::variadic(BOTH, "FIX"),
         read: |r, rec| r.fix(rec),
         holds: |item| matches!(item, Item::Fix(_)),
         write: |item, w| match item {
@@ -397,30 +357,14 @@ pub(super) static TAGS: &[TagSpec] = &[
         },
     },
     TagSpec {
-        formats: TORO,
-        tag: "VERTEX2",
-        aliases: &["VERTEX"],
-        head: POSE2,
-        info: 0,
-        variadic: false,
-        read: |r, rec| {
-            let id = rec.id(0)?;
-            let [x, y, theta] = rec.nums(1)?;
-            r.vertex(rec, id, Vertex::Se2(Se2::new(x, y, theta)))
-        },
+        layout: Layout::new(TORO, "VERTEX2", POSE2, 0).also(&["VERTEX"]),
+        // The same record in both formats: id x y θ.
+        read: read_pose2,
         holds: |item| matches!(item, Item::Vertex(_, Vertex::Se2(_))),
-        write: |item, w| match item {
-            Item::Vertex(id, Vertex::Se2(p)) => id_then(w, *id, &xyt(p)),
-            _ => Ok(()),
-        },
+        write: write_pose2,
     },
     TagSpec {
-        formats: TORO,
-        tag: "EDGE2",
-        aliases: &["EDGE"],
-        head: EDGE2,
-        info: 6,
-        variadic: false,
+        layout: Layout::new(TORO, "EDGE2", EDGE2, 6).also(&["EDGE"]),
         // TORO lists the information as xx, xy, yy, θθ, xθ, yθ.
         read: |r, rec| {
             let (from, to) = (rec.id(0)?, rec.id(1)?);
@@ -455,12 +399,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         },
     },
     TagSpec {
-        formats: TORO,
-        tag: "VERTEX3",
-        aliases: &[],
-        head: POSE3E,
-        info: 0,
-        variadic: false,
+        layout: Layout::new(TORO, "VERTEX3", POSE3E, 0),
         read: |r, rec| {
             let id = rec.id(0)?;
             r.vertex(rec, id, Vertex::Se3(pose_euler(rec, 1)?))
@@ -472,12 +411,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         },
     },
     TagSpec {
-        formats: TORO,
-        tag: "EDGE3",
-        aliases: &[],
-        head: EDGE3E,
-        info: 21,
-        variadic: false,
+        layout: Layout::new(TORO, "EDGE3", EDGE3E, 21),
         read: |r, rec| {
             let (from, to) = (rec.id(0)?, rec.id(1)?);
             let pose = pose_euler(rec, 2)?;
@@ -514,6 +448,20 @@ pub(super) static TAGS: &[TagSpec] = &[
         },
     },
 ];
+
+/// `id x y θ`: a planar pose (g2o `VERTEX_SE2`, TORO `VERTEX2`).
+fn read_pose2(r: &mut Reader<'_>, rec: &Record<'_>) -> Result<(), FileError> {
+    let id = rec.id(0)?;
+    let [x, y, theta] = rec.nums(1)?;
+    r.vertex(rec, id, Vertex::Se2(Se2::new(x, y, theta)))
+}
+
+fn write_pose2(item: &Item<'_>, w: &mut dyn Write) -> io::Result<()> {
+    match item {
+        Item::Vertex(id, Vertex::Se2(p)) => id_then(w, *id, &xyt(p)),
+        _ => Ok(()),
+    }
+}
 
 /// Writes ` id` and the numbers.
 fn id_then(w: &mut dyn Write, id: u64, values: &[f64]) -> io::Result<()> {

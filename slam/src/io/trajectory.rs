@@ -8,7 +8,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use sextant_manifolds::{Se2, Se3, So3};
 
 use super::error::{FileError, FileErrorKind};
-use super::read::{as_text, lines};
+use super::read::{as_text, finite_number, lines};
 use super::write::{Num, atomically};
 
 /// The planar pose as a pose in space: the same x, y at z = 0, rotated by θ about z.
@@ -104,21 +104,7 @@ pub fn read_poses_xyt(path: &Path) -> Result<Vec<Se2>, FileError> {
                     },
                 ));
             };
-            *v = match text.parse::<f64>() {
-                Ok(x) if x.is_finite() => x,
-                Ok(_) => {
-                    let kind = FileErrorKind::NotFinite {
-                        text: (*text).into(),
-                    };
-                    return Err(FileError::new(&name, line, field, kind));
-                }
-                Err(_) => {
-                    let kind = FileErrorKind::NotANumber {
-                        text: (*text).into(),
-                    };
-                    return Err(FileError::new(&name, line, field, kind));
-                }
-            };
+            *v = finite_number(text).map_err(|kind| FileError::new(&name, line, field, kind))?;
         }
         if fields.len() > 3 {
             return Err(FileError::new(
