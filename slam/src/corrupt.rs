@@ -298,16 +298,23 @@ pub enum CorruptError {
     /// The switch ids would pass the largest id.
     #[error("no switch ids are left above the graph's largest id (18446744073709551615)")]
     IdOverflow,
+    /// The outliers' measurement noise cannot be drawn.
+    #[error("the outliers' noise N(0, {sigma}²): {reason}")]
+    Noise {
+        /// Its standard deviation.
+        sigma: f64,
+        /// Why the distribution was refused.
+        reason: rand_distr::NormalError,
+    },
 }
 
 /// The graph with `opts.outliers` outlier edges appended (see the [module docs](self)).
 ///
-/// Errors: a graph that fails [`PoseGraph::validate`] ([`SlamError::Graph`]), and the
-/// [`CorruptError`]s.
+/// Errors: a graph that fails [`PoseGraph::validate`]
+/// ([`PoseGraphError::Invalid`](crate::graph::PoseGraphError::Invalid) in
+/// [`SlamError::PoseGraph`]), and the [`CorruptError`]s.
 pub fn corrupt(graph: &PoseGraph, opts: &CorruptOptions) -> Result<Corrupted, SlamError> {
-    graph.validate().map_err(|e| SlamError::Graph {
-        message: e.to_string(),
-    })?;
+    graph.validate()?;
     let poses = graph.pose_ids();
     let n = poses.len();
     if n < MIN_POSES {
@@ -492,11 +499,9 @@ struct Noise {
 }
 
 impl Noise {
-    fn new() -> Result<Self, SlamError> {
+    fn new() -> Result<Self, CorruptError> {
         let normal = |sigma: f64| {
-            Normal::new(0.0, sigma).map_err(|e| SlamError::Graph {
-                message: format!("the outliers' noise N(0, {sigma}²): {e}"),
-            })
+            Normal::new(0.0, sigma).map_err(|reason| CorruptError::Noise { sigma, reason })
         };
         Ok(Self {
             translation: normal(TRANSLATION_SIGMA)?,

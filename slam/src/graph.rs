@@ -612,6 +612,43 @@ impl GraphError {
     }
 }
 
+/// Why a graph cannot be used: it fails [`PoseGraph::validate`], or an edge cannot become a
+/// factor. File and line are named where known. The message includes the underlying error's,
+/// so (as with [`FileError`](crate::io::FileError)) it is not repeated as a `source`.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PoseGraphError {
+    /// The graph fails [`PoseGraph::validate`].
+    #[error(transparent)]
+    Invalid(#[from] GraphError),
+    /// An edge joins a 2D and a 3D pose (found while initialising).
+    #[error("line {line}: an edge joins a 2D and a 3D pose")]
+    MixedDimensions {
+        /// The edge's line in its file (0 if it was built in code).
+        line: usize,
+    },
+    /// An edge's information matrix gives no noise model.
+    #[error("{path}:{line}: information matrix: {reason}")]
+    Information {
+        /// The graph's file, as given to the builder (may be empty).
+        path: String,
+        /// The edge's line.
+        line: usize,
+        /// Why the noise model failed.
+        reason: sextant_core::NoiseError,
+    },
+    /// An edge's factor could not be added to the problem (a robust wrapper failed, say).
+    #[error("{path}:{line}: {reason}")]
+    Factor {
+        /// The graph's file, as given to the builder (may be empty).
+        path: String,
+        /// The edge's line.
+        line: usize,
+        /// What failed.
+        reason: Box<crate::SlamError>,
+    },
+}
+
 /// The relative eigenvalue floor of [`repair_information`]: eigenvalues below
 /// `INFORMATION_FLOOR · λmax` are raised to it. 1e-9 keeps the condition number of a repaired
 /// matrix at most 1e9, which a Cholesky factorisation in f64 handles with about seven correct

@@ -4,12 +4,12 @@
 use sextant_core::Optimizer as _;
 use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
 
-use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2, Vector3};
+use nalgebra::{DMatrix, Matrix3, SMatrix, SVector, Vector2, Vector3};
 use sextant_core::{AutoDiff, GaussNewton, Key, NoiseModel, Options, Problem, Residual};
 use sextant_manifolds::{LieGroup, Real, Se2, Se3, So2, So3, lit};
 
 use crate::SlamError;
-use crate::graph::{Measurement, PoseGraph, Vertex};
+use crate::graph::{Edge, Measurement, PoseGraph, PoseGraphError, Vertex};
 use crate::posegraph::{ErrorConvention, guess_chi2};
 
 /// How the optimiser's starting point is chosen.
@@ -151,9 +151,7 @@ pub fn spanning_tree(graph: &PoseGraph) -> Result<BTreeMap<u64, Vertex>, SlamErr
                 let better = !poses.contains_key(&next) || odometry;
                 if better {
                     let Some(y) = x.compose(&e.measurement, forward) else {
-                        return Err(SlamError::Graph {
-                            message: format!("line {}: an edge joins a 2D and a 3D pose", e.line),
-                        });
+                        return Err(PoseGraphError::MixedDimensions { line: e.line }.into());
                     };
                     poses.insert(next, y);
                 }
@@ -276,147 +274,187 @@ fn rotation_weight(info: &nalgebra::DMatrix<f64>, three_d: bool) -> f64 {
 
 /// Chordal initialisation: rotations first, then translations, then points.
 pub fn chordal(graph: &PoseGraph) -> Result<BTreeMap<u64, Vertex>, SlamError> {
-    let three_d = graph.is_3d();
-    let ids = pose_ids(graph);
     let Some(root) = anchor(graph) else {
         return Ok(BTreeMap::new());
     };
-    let root_pose = given_pose(graph, root).unwrap_or_else(|| identity_like(graph));
-    let key = |id: u64| Key::new('r', id);
-    let pose_edges = || graph.edges.iter().filter(|e| is_pose_edge(&e.measurement));
-    // 1. rotations, relaxed
-    let mut rot = Problem::new();
-    for &id in &ids {
-        match root_pose {
-            Pose::Three(x) if id == root => rot.add_variable(
-                key(id),
-                SVector::<f64, 9>::from_column_slice(x.rotation().matrix().as_slice()),
-            ),
-            Pose::Three(_) => rot.add_variable(
-                key(id),
-                SVector::<f64, 9>::from_column_slice(Matrix3::<f64>::identity().as_slice()),
-            ),
-            Pose::Two(x) if id == root => rot.add_variable(
-                key(id),
-                Vector2::new(x.rotation().cos(), x.rotation().sin()),
-            ),
-            Pose::Two(_) => rot.add_variable(key(id), Vector2::new(1.0, 0.0)),
-        }
-    }
-    for e in pose_edges() {
-        let w = rotation_weight(&e.information, three_d).sqrt();
-        let (i, j) = (key(e.from), key(e.to));
-        let id = match &e.measurement {
-            Measurement::Se3(z) => rot.add_factor(
-                AutoDiff::new(
-                    [i, j],
-                    ChordalRotation3 {
-                        z: z.rotation().matrix(),
-                    },
-                ),
-                NoiseModel::isotropic(9, 1.0 / w)?,
-            ),
-            Measurement::Se2(z) => rot.add_factor(
-                AutoDiff::new(
-                    [i, j],
-                    ChordalRotation2 {
-                        z: Vector2::new(z.rotation().cos(), z.rotation().sin()),
-                    },
-                ),
-                NoiseModel::isotropic(2, 1.0 / w)?,
-            ),
-            _ => continue,
-        };
-        id?;
-    }
-    rot.set_constant(key(root), true)?;
-    solve_linear(&mut rot)?;
-    // 2. translations with the projected rotations fixed
-    let mut rotations2: BTreeMap<u64, So2> = BTreeMap::new();
-    let mut rotations3: BTreeMap<u64, So3> = BTreeMap::new();
-    for &id in &ids {
-        if three_d {
-            let v = rot.values().get::<SVector<f64, 9>>(key(id))?;
-            rotations3.insert(id, project_so3(&Matrix3::from_column_slice(v.as_slice())));
-        } else {
-            let v = rot.values().get::<Vector2<f64>>(key(id))?;
-            rotations2.insert(
-                id,
-                So2::try_from_cos_sin(v.x, v.y).unwrap_or_else(So2::identity),
-            );
-        }
-    }
-    let tkey = |id: u64| Key::new('t', id);
-    let mut tr = Problem::new();
-    for &id in &ids {
-        match root_pose {
-            Pose::Three(x) => tr.add_variable(
-                tkey(id),
-                if id == root {
-                    *x.translation()
-                } else {
-                    Vector3::zeros()
-                },
-            ),
-            Pose::Two(x) => tr.add_variable(
-                tkey(id),
-                if id == root {
-                    *x.translation()
-                } else {
-                    Vector2::zeros()
-                },
-            ),
-        }
-    }
-    for e in pose_edges() {
-        let (i, j) = (tkey(e.from), tkey(e.to));
-        let id = match &e.measurement {
-            Measurement::Se3(z) => {
-                let info = e.information.fixed_view::<3, 3>(0, 0).into_owned();
-                let rotated = rotations3[&e.from].rotate(z.translation());
-                tr.add_factor(
-                    AutoDiff::new([i, j], Translation::<3> { rotated }),
-                    NoiseModel::from_information(nalgebra::DMatrix::from_column_slice(
-                        3,
-                        3,
-                        info.as_slice(),
-                    ))?,
-                )
-            }
-            Measurement::Se2(z) => {
-                let info: Matrix2<f64> = e.information.fixed_view::<2, 2>(0, 0).into_owned();
-                let rotated = rotations2[&e.from].rotate(z.translation());
-                tr.add_factor(
-                    AutoDiff::new([i, j], Translation::<2> { rotated }),
-                    NoiseModel::from_information(nalgebra::DMatrix::from_column_slice(
-                        2,
-                        2,
-                        info.as_slice(),
-                    ))?,
-                )
-            }
-            _ => continue,
-        };
-        id?;
-    }
-    tr.set_constant(tkey(root), true)?;
-    solve_linear(&mut tr)?;
+    let setup = Chordal {
+        graph,
+        ids: pose_ids(graph),
+        root,
+        root_pose: given_pose(graph, root).unwrap_or_else(|| identity_like(graph)),
+        three_d: graph.is_3d(),
+    };
+    let rotations = setup.rotations()?;
+    let tr = setup.translations(&rotations)?;
     let mut out = BTreeMap::new();
-    for &id in &ids {
-        let v = if three_d {
+    for &id in &setup.ids {
+        let v = if setup.three_d {
             Vertex::Se3(Se3::from_parts(
-                rotations3[&id],
-                *tr.values().get::<Vector3<f64>>(tkey(id))?,
+                rotations.three[&id],
+                *tr.values().get::<Vector3<f64>>(translation_key(id))?,
             ))
         } else {
             Vertex::Se2(Se2::from_parts(
-                rotations2[&id],
-                *tr.values().get::<Vector2<f64>>(tkey(id))?,
+                rotations.two[&id],
+                *tr.values().get::<Vector2<f64>>(translation_key(id))?,
             ))
         };
         out.insert(id, v);
     }
     Ok(with_points(graph, out))
+}
+
+/// The relaxed rotation of pose `id` in [`Chordal::rotations`]'s problem (its own problem, so
+/// the letter cannot collide with another module's keys).
+fn rotation_key(id: u64) -> Key {
+    Key::new('r', id)
+}
+
+/// The translation of pose `id` in [`Chordal::translations`]'s problem.
+fn translation_key(id: u64) -> Key {
+    Key::new('t', id)
+}
+
+/// What the chordal initialisation's steps share.
+struct Chordal<'g> {
+    graph: &'g PoseGraph,
+    ids: BTreeSet<u64>,
+    /// The pose held at its given value.
+    root: u64,
+    root_pose: Pose,
+    three_d: bool,
+}
+
+/// The poses' rotations after [`Chordal::rotations`] (one map is used, by dimension).
+struct Rotations {
+    two: BTreeMap<u64, So2>,
+    three: BTreeMap<u64, So3>,
+}
+
+impl Chordal<'_> {
+    fn pose_edges(&self) -> impl Iterator<Item = &Edge> {
+        self.graph
+            .edges
+            .iter()
+            .filter(|e| is_pose_edge(&e.measurement))
+    }
+
+    /// Step 1: the rotations as unconstrained matrices (9 numbers, or cos and sin) fitted to
+    /// the measured relative rotations, then projected onto SO(3) / SO(2).
+    fn rotations(&self) -> Result<Rotations, SlamError> {
+        let mut rot = Problem::new();
+        for &id in &self.ids {
+            self.add_rotation_variable(&mut rot, id);
+        }
+        for e in self.pose_edges() {
+            let w = rotation_weight(&e.information, self.three_d).sqrt();
+            let (i, j) = (rotation_key(e.from), rotation_key(e.to));
+            let id = match &e.measurement {
+                Measurement::Se3(z) => rot.add_factor(
+                    AutoDiff::new(
+                        [i, j],
+                        ChordalRotation3 {
+                            z: z.rotation().matrix(),
+                        },
+                    ),
+                    NoiseModel::isotropic(9, 1.0 / w)?,
+                ),
+                Measurement::Se2(z) => rot.add_factor(
+                    AutoDiff::new(
+                        [i, j],
+                        ChordalRotation2 {
+                            z: Vector2::new(z.rotation().cos(), z.rotation().sin()),
+                        },
+                    ),
+                    NoiseModel::isotropic(2, 1.0 / w)?,
+                ),
+                _ => continue,
+            };
+            id?;
+        }
+        rot.set_constant(rotation_key(self.root), true)?;
+        solve_linear(&mut rot)?;
+        let mut out = Rotations {
+            two: BTreeMap::new(),
+            three: BTreeMap::new(),
+        };
+        for &id in &self.ids {
+            if self.three_d {
+                let v = rot.values().get::<SVector<f64, 9>>(rotation_key(id))?;
+                let m = Matrix3::from_column_slice(v.as_slice());
+                out.three.insert(id, project_so3(&m));
+            } else {
+                let v = rot.values().get::<Vector2<f64>>(rotation_key(id))?;
+                let r = So2::try_from_cos_sin(v.x, v.y).unwrap_or_else(So2::identity);
+                out.two.insert(id, r);
+            }
+        }
+        Ok(out)
+    }
+
+    /// The relaxed rotation of `id`, starting at the root's own or the identity.
+    fn add_rotation_variable(&self, rot: &mut Problem, id: u64) {
+        let key = rotation_key(id);
+        match self.root_pose {
+            Pose::Three(x) if id == self.root => rot.add_variable(
+                key,
+                SVector::<f64, 9>::from_column_slice(x.rotation().matrix().as_slice()),
+            ),
+            Pose::Three(_) => rot.add_variable(
+                key,
+                SVector::<f64, 9>::from_column_slice(Matrix3::<f64>::identity().as_slice()),
+            ),
+            Pose::Two(x) if id == self.root => {
+                rot.add_variable(key, Vector2::new(x.rotation().cos(), x.rotation().sin()))
+            }
+            Pose::Two(_) => rot.add_variable(key, Vector2::new(1.0, 0.0)),
+        }
+    }
+
+    /// Step 2: the translations, a linear least-squares problem once the rotations are fixed.
+    fn translations(&self, rotations: &Rotations) -> Result<Problem, SlamError> {
+        let mut tr = Problem::new();
+        for &id in &self.ids {
+            let key = translation_key(id);
+            match self.root_pose {
+                Pose::Three(x) if id == self.root => tr.add_variable(key, *x.translation()),
+                Pose::Three(_) => tr.add_variable(key, Vector3::<f64>::zeros()),
+                Pose::Two(x) if id == self.root => tr.add_variable(key, *x.translation()),
+                Pose::Two(_) => tr.add_variable(key, Vector2::<f64>::zeros()),
+            }
+        }
+        for e in self.pose_edges() {
+            let (i, j) = (translation_key(e.from), translation_key(e.to));
+            let id = match &e.measurement {
+                Measurement::Se3(z) => {
+                    let rotated = rotations.three[&e.from].rotate(z.translation());
+                    tr.add_factor(
+                        AutoDiff::new([i, j], Translation::<3> { rotated }),
+                        translation_noise(&e.information, 3)?,
+                    )
+                }
+                Measurement::Se2(z) => {
+                    let rotated = rotations.two[&e.from].rotate(z.translation());
+                    tr.add_factor(
+                        AutoDiff::new([i, j], Translation::<2> { rotated }),
+                        translation_noise(&e.information, 2)?,
+                    )
+                }
+                _ => continue,
+            };
+            id?;
+        }
+        tr.set_constant(translation_key(self.root), true)?;
+        solve_linear(&mut tr)?;
+        Ok(tr)
+    }
+}
+
+/// The noise of a translation residual: the leading n×n block of the edge's information.
+fn translation_noise(information: &DMatrix<f64>, n: usize) -> Result<NoiseModel, SlamError> {
+    Ok(NoiseModel::from_information(
+        information.view((0, 0), (n, n)).into_owned(),
+    )?)
 }
 
 /// The initial values chosen by `how` (χ² in g2o's convention for [`Initialization::Auto`];

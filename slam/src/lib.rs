@@ -49,10 +49,26 @@ pub enum SlamError {
     /// Outliers could not be added ([`corrupt::corrupt`]).
     #[error(transparent)]
     Corrupt(#[from] corrupt::CorruptError),
-    /// The graph is inconsistent.
+    /// The graph fails [`graph::PoseGraph::validate`] or an edge cannot become a factor.
+    #[error(transparent)]
+    PoseGraph(#[from] graph::PoseGraphError),
+    /// A picture could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] plot::PlotError),
+    /// Two trajectories could not be compared.
+    #[error(transparent)]
+    Metrics(#[from] metrics::MetricsError),
+    /// Deprecated: being replaced by the typed variants above (one per concern); a catch-all
+    /// message kept until the last users move off it.
     #[error("{message}")]
     Graph {
         /// What is wrong, with the file and line where known.
         message: String,
     },
+}
+
+impl From<graph::GraphError> for SlamError {
+    fn from(e: graph::GraphError) -> Self {
+        SlamError::PoseGraph(e.into())
+    }
 }

@@ -4,8 +4,6 @@
 use nalgebra::{Matrix2, Matrix3, Vector3};
 use sextant_manifolds::{LieGroup, Se3, So3};
 
-use crate::SlamError;
-
 /// How the estimate is aligned to the ground truth before the absolute error is taken.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Alignment {
@@ -168,19 +166,33 @@ pub struct TrajectoryErrors {
     pub alignment: Similarity,
 }
 
+/// Why two trajectories could not be compared.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum MetricsError {
+    /// The trajectories differ in length, or are empty.
+    #[error(
+        "the estimate has {estimate} poses and the ground truth {truth}: they must match and not \
+         be empty"
+    )]
+    Lengths {
+        /// Poses in the estimate.
+        estimate: usize,
+        /// Poses in the ground truth.
+        truth: usize,
+    },
+}
+
 /// ATE and RPE of `estimate` against `truth` (same length and order).
 pub fn evaluate(
     estimate: &[Se3],
     truth: &[Se3],
     alignment: Alignment,
-) -> Result<TrajectoryErrors, SlamError> {
+) -> Result<TrajectoryErrors, MetricsError> {
     if estimate.len() != truth.len() || estimate.is_empty() {
-        return Err(SlamError::Graph {
-            message: format!(
-                "the estimate has {} poses and the ground truth {}: they must match and not be empty",
-                estimate.len(),
-                truth.len()
-            ),
+        return Err(MetricsError::Lengths {
+            estimate: estimate.len(),
+            truth: truth.len(),
         });
     }
     let pe: Vec<Vector3<f64>> = estimate.iter().map(|x| *x.translation()).collect();

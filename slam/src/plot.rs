@@ -1,13 +1,11 @@
 //! Pictures, as SVG or PNG: trajectories before and after optimisation, line charts (with
 //! bands) and paths coloured by a value.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-
-use crate::SlamError;
 
 /// What to draw: positions in pose order, and the loop closures as index pairs.
 #[derive(Clone, Debug, Default)]
@@ -182,17 +180,48 @@ impl Drawable for PlotData {
     }
 }
 
+/// Why a picture could not be drawn into a file.
+///
+/// Displays as `path: cannot draw the plot: reason`.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: cannot draw the plot: {reason}", path.display())]
+pub struct PlotError {
+    /// The picture's file.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub reason: PlotFailure,
+}
+
+/// What went wrong in drawing a picture ([`PlotError`]).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlotFailure {
+    /// The extension is neither `.svg` nor `.png` (the extension, lower case).
+    #[error("unknown picture format `.{0}` (use .svg or .png)")]
+    UnknownFormat(String),
+    /// The temporary file beside the target could not be created.
+    #[error("{0}")]
+    TemporaryFile(std::io::Error),
+    /// The drawing library failed (its message).
+    #[error("{0}")]
+    Draw(String),
+    /// The finished picture could not replace the target.
+    #[error("{0}")]
+    Replace(tempfile::PersistError),
+}
+
 /// Draws into `path` (SVG or PNG by its extension), through a temporary file renamed at the
 /// end so a failure leaves no partial picture.
-fn render(what: &impl Drawable, path: &Path, size: (u32, u32)) -> Result<(), SlamError> {
+fn render(what: &impl Drawable, path: &Path, size: (u32, u32)) -> Result<(), PlotError> {
     register_font();
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase)
         .unwrap_or_default();
-    let fail = |message: String| SlamError::Graph {
-        message: format!("{}: cannot draw the plot: {message}", path.display()),
+    let fail = |reason: PlotFailure| PlotError {
+        path: path.to_path_buf(),
+        reason,
     };
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
@@ -201,21 +230,20 @@ fn render(what: &impl Drawable, path: &Path, size: (u32, u32)) -> Result<(), Sla
     let tmp = tempfile::Builder::new()
         .suffix(&format!(".{ext}"))
         .tempfile_in(dir)
-        .map_err(|e| fail(e.to_string()))?;
+        .map_err(|e| fail(PlotFailure::TemporaryFile(e)))?;
     match ext.as_str() {
         "svg" => what.draw_on(SVGBackend::new(tmp.path(), size).into_drawing_area()),
         "png" => what.draw_on(BitMapBackend::new(tmp.path(), size).into_drawing_area()),
-        other => Err(format!(
-            "unknown picture format `.{other}` (use .svg or .png)"
-        )),
+        other => return Err(fail(PlotFailure::UnknownFormat(other.to_owned()))),
     }
-    .map_err(fail)?;
-    tmp.persist(path).map_err(|e| fail(e.to_string()))?;
+    .map_err(|message| fail(PlotFailure::Draw(message)))?;
+    tmp.persist(path)
+        .map_err(|e| fail(PlotFailure::Replace(e)))?;
     Ok(())
 }
 
 /// Draws `data` into `path` (SVG or PNG by its extension), atomically.
-pub fn plot_trajectories(data: &PlotData, path: &Path) -> Result<(), SlamError> {
+pub fn plot_trajectories(data: &PlotData, path: &Path) -> Result<(), PlotError> {
     render(data, path, (1400, if data.three_d { 1300 } else { 700 }))
 }
 
@@ -368,7 +396,7 @@ impl Drawable for LineChart {
 }
 
 /// Draws `chart` into `path` (SVG or PNG by its extension), atomically.
-pub fn plot_lines(chart: &LineChart, path: &Path) -> Result<(), SlamError> {
+pub fn plot_lines(chart: &LineChart, path: &Path) -> Result<(), PlotError> {
     render(chart, path, (1000, 650))
 }
 
@@ -428,6 +456,6 @@ impl Drawable for ColouredPath {
 }
 
 /// Draws `path` into `file` (SVG or PNG by its extension), atomically.
-pub fn plot_coloured_path(path: &ColouredPath, file: &Path) -> Result<(), SlamError> {
+pub fn plot_coloured_path(path: &ColouredPath, file: &Path) -> Result<(), PlotError> {
     render(path, file, (900, 800))
 }

@@ -9,7 +9,7 @@ use sextant_factors::{Between, G2oChart, LogChart, RelativePosition};
 use sextant_manifolds::{Se2, Se3};
 
 use crate::SlamError;
-use crate::graph::{Edge, Measurement, PoseGraph, Vertex};
+use crate::graph::{Edge, Measurement, PoseGraph, PoseGraphError, Vertex};
 
 /// In which local coordinates a relative-pose error is measured, and so what a file's
 /// information matrices mean.
@@ -55,9 +55,13 @@ pub struct Built {
 }
 
 /// The noise model of `edge` (its information matrix), with errors naming `path` and the line.
-pub fn edge_noise(edge: &Edge, path: &str) -> Result<NoiseModel, SlamError> {
-    NoiseModel::from_information(edge.information.clone()).map_err(|e| SlamError::Graph {
-        message: format!("{path}:{}: information matrix: {e}", edge.line),
+pub fn edge_noise(edge: &Edge, path: &str) -> Result<NoiseModel, PoseGraphError> {
+    NoiseModel::from_information(edge.information.clone()).map_err(|reason| {
+        PoseGraphError::Information {
+            path: path.to_owned(),
+            line: edge.line,
+            reason,
+        }
     })
 }
 
@@ -135,8 +139,10 @@ pub fn build_problem_with(
     for (index, edge) in graph.edges.iter().enumerate() {
         let n = edge_noise(edge, path)?;
         let id = add(&mut problem, index, edge, edge_factor(edge, convention), n).map_err(|e| {
-            SlamError::Graph {
-                message: format!("{path}:{}: {e}", edge.line),
+            PoseGraphError::Factor {
+                path: path.to_owned(),
+                line: edge.line,
+                reason: Box::new(e),
             }
         })?;
         edge_of.insert(id, index);

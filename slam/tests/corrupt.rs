@@ -15,7 +15,7 @@ use sextant_slam::corrupt::{
     OutlierMode, ROTATION_SIGMA, TRANSLATION_SIGMA, corrupt, outliers_path, read_outliers,
     write_outliers,
 };
-use sextant_slam::graph::{Edge, Measurement, PoseGraph, RobustTag, Vertex};
+use sextant_slam::graph::{Edge, Measurement, PoseGraph, PoseGraphError, RobustTag, Vertex};
 use sextant_slam::io::{FileErrorKind, Format, ReadOptions, read_graph, write_graph_to};
 use sextant_slam::synthetic::{ManhattanOptions, manhattan};
 
@@ -534,7 +534,7 @@ fn impossible_requests_are_typed_errors() {
     broken.edges[0].to = 99;
     assert!(matches!(
         corrupt(&broken, &options(1, OutlierMode::Random)),
-        Err(SlamError::Graph { .. })
+        Err(SlamError::PoseGraph(PoseGraphError::Invalid(_)))
     ));
 }
 
