@@ -81,45 +81,168 @@ pub(crate) struct Structure {
     pub parallel: bool,
 }
 
+/// The factors' layouts and variable slots (blocks not yet assigned), which variables some
+/// factor touches, and the residual and Jacobian buffer lengths.
+struct FactorLayouts {
+    layouts: Vec<Layout>,
+    slots: Vec<Slot>,
+    observed: Vec<bool>,
+    residuals: usize,
+    jacobian_len: usize,
+}
+
+fn factor_layouts(problem: &Problem) -> Result<FactorLayouts, Error> {
+    let values = &problem.values;
+    let mut observed = vec![false; values.len()];
+    let active = problem.factors.iter().flatten().count();
+    let mut layouts = Vec::with_capacity(active);
+    let mut slots = Vec::with_capacity(2 * active);
+    let (mut r_off, mut j_off) = (0, 0);
+    for (id, entry) in problem.factors.iter().enumerate() {
+        let Some(entry) = entry else { continue };
+        let start = slots.len();
+        let mut col = 0;
+        for &key in entry.factor.keys() {
+            let pos = values.position(key).ok_or(Error::MissingKey(key))?;
+            observed[pos] = true;
+            slots.push(Slot {
+                pos,
+                block: None,
+                col,
+                jac_base: 0,
+            });
+            col += values.at(pos).tangent_dim();
+        }
+        let m = entry.factor.residual_dim();
+        layouts.push(Layout {
+            id,
+            m,
+            n: col,
+            r_off,
+            j_off,
+            slots: (start, slots.len()),
+            pairs: (0, 0),
+        });
+        r_off += m;
+        j_off += m * col;
+    }
+    Ok(FactorLayouts {
+        layouts,
+        slots,
+        observed,
+        residuals: r_off,
+        jacobian_len: j_off,
+    })
+}
+
+/// The compressed-column pattern of H's lower triangle for free blocks of sizes `dims`, and
+/// for each off-diagonal block (row block, column block) the rows of the earlier off-diagonal
+/// blocks in its column block.
+fn lower_pattern(
+    layouts: &[Layout],
+    slots: &[Slot],
+    dims: &[usize],
+) -> (SparseSystem, HashMap<(usize, usize), usize>) {
+    let mut offsets = vec![0];
+    for d in dims {
+        offsets.push(offsets[offsets.len() - 1] + d);
+    }
+    let n = offsets[offsets.len() - 1];
+    // Off-diagonal row blocks of each column block (lower triangle: row > column).
+    let mut rows_of: Vec<Vec<usize>> = vec![Vec::new(); dims.len()];
+    for l in layouts {
+        let own = &slots[l.slots.0..l.slots.1];
+        for a in own.iter().filter_map(|s| s.block) {
+            for b in own.iter().filter_map(|s| s.block) {
+                if a > b {
+                    rows_of[b].push(a);
+                }
+            }
+        }
+    }
+    let mut base_of: HashMap<(usize, usize), usize> = HashMap::new();
+    for (col, rows) in rows_of.iter_mut().enumerate() {
+        rows.sort_unstable();
+        rows.dedup();
+        let mut cum = 0;
+        for &row in rows.iter() {
+            base_of.insert((row, col), cum);
+            cum += dims[row];
+        }
+    }
+    let mut col_ptr = Vec::with_capacity(n + 1);
+    let mut row_idx = Vec::new();
+    col_ptr.push(0);
+    for (b, rows) in rows_of.iter().enumerate() {
+        for k in 0..dims[b] {
+            row_idx.extend(offsets[b] + k..offsets[b + 1]);
+            for &r in rows {
+                row_idx.extend(offsets[r]..offsets[r + 1]);
+            }
+            col_ptr.push(row_idx.len());
+        }
+    }
+    let diag = col_ptr[..n].to_vec();
+    let nnz = row_idx.len();
+    let h = SparseSystem {
+        n,
+        col_ptr,
+        row_idx,
+        values: vec![0.0; nnz],
+        diag,
+        block_offsets: offsets,
+    };
+    (h, base_of)
+}
+
+/// The (row slot, column slot) pairs of free variables of each factor, lower triangle, with
+/// where their block sits in H; records each layout's range of them.
+fn block_pairs(
+    layouts: &mut [Layout],
+    slots: &[Slot],
+    base_of: &HashMap<(usize, usize), usize>,
+) -> Vec<Pair> {
+    let mut pairs = Vec::with_capacity(3 * layouts.len());
+    for l in layouts {
+        let own = &slots[l.slots.0..l.slots.1];
+        let start = pairs.len();
+        for (a, sa) in own.iter().enumerate() {
+            for (b, sb) in own.iter().enumerate() {
+                let (Some(ba), Some(bb)) = (sa.block, sb.block) else {
+                    continue;
+                };
+                if ba < bb {
+                    continue;
+                }
+                let diagonal = ba == bb;
+                let base = if diagonal { 0 } else { base_of[&(ba, bb)] };
+                pairs.push(Pair {
+                    row_slot: a,
+                    col_slot: b,
+                    diagonal,
+                    base,
+                });
+            }
+        }
+        l.pairs = (start, pairs.len());
+    }
+    pairs
+}
+
 impl Structure {
     /// Builds the structure of `problem`, with the Jacobian pattern when `with_jacobian`.
     pub fn new(problem: &Problem, with_jacobian: bool) -> Result<Self, Error> {
         let values = &problem.values;
+        let factors = factor_layouts(problem)?;
+        let FactorLayouts {
+            mut layouts,
+            mut slots,
+            observed,
+            residuals,
+            jacobian_len,
+        } = factors;
         let mut block_of: Vec<Option<usize>> = vec![None; values.len()];
         let mut free = Vec::new();
-        let mut observed = vec![false; values.len()];
-        let active = problem.factors.iter().flatten().count();
-        let mut layouts = Vec::with_capacity(active);
-        let mut slots = Vec::with_capacity(2 * active);
-        let (mut r_off, mut j_off) = (0, 0);
-        for (id, entry) in problem.factors.iter().enumerate() {
-            let Some(entry) = entry else { continue };
-            let start = slots.len();
-            let mut col = 0;
-            for &key in entry.factor.keys() {
-                let pos = values.position(key).ok_or(Error::MissingKey(key))?;
-                observed[pos] = true;
-                slots.push(Slot {
-                    pos,
-                    block: None,
-                    col,
-                    jac_base: 0,
-                });
-                col += values.at(pos).tangent_dim();
-            }
-            let m = entry.factor.residual_dim();
-            layouts.push(Layout {
-                id,
-                m,
-                n: col,
-                r_off,
-                j_off,
-                slots: (start, slots.len()),
-                pairs: (0, 0),
-            });
-            r_off += m;
-            j_off += m * col;
-        }
         let mut unobserved = Vec::new();
         for (pos, key) in values.keys().iter().enumerate() {
             if problem.constant.contains(key) {
@@ -132,84 +255,13 @@ impl Structure {
                 unobserved.push(*key);
             }
         }
-        let dims: Vec<usize> = free.iter().map(|&p| values.at(p).tangent_dim()).collect();
-        let mut offsets = vec![0];
-        for d in &dims {
-            offsets.push(offsets[offsets.len() - 1] + d);
-        }
-        let n = offsets[offsets.len() - 1];
-
-        // Off-diagonal row blocks of each column block (lower triangle: row > column).
-        let mut rows_of: Vec<Vec<usize>> = vec![Vec::new(); free.len()];
         for slot in &mut slots {
             slot.block = block_of[slot.pos];
         }
-        for l in &layouts {
-            let own = &slots[l.slots.0..l.slots.1];
-            for a in own.iter().filter_map(|s| s.block) {
-                for b in own.iter().filter_map(|s| s.block) {
-                    if a > b {
-                        rows_of[b].push(a);
-                    }
-                }
-            }
-        }
-        let mut base_of: HashMap<(usize, usize), usize> = HashMap::new();
-        for (col, rows) in rows_of.iter_mut().enumerate() {
-            rows.sort_unstable();
-            rows.dedup();
-            let mut cum = 0;
-            for &row in rows.iter() {
-                base_of.insert((row, col), cum);
-                cum += dims[row];
-            }
-        }
-        let mut col_ptr = Vec::with_capacity(n + 1);
-        let mut row_idx = Vec::new();
-        col_ptr.push(0);
-        for (b, rows) in rows_of.iter().enumerate() {
-            for k in 0..dims[b] {
-                row_idx.extend(offsets[b] + k..offsets[b + 1]);
-                for &r in rows {
-                    row_idx.extend(offsets[r]..offsets[r + 1]);
-                }
-                col_ptr.push(row_idx.len());
-            }
-        }
-        let diag = col_ptr[..n].to_vec();
-        let mut pairs = Vec::with_capacity(3 * active);
-        for l in &mut layouts {
-            let own = &slots[l.slots.0..l.slots.1];
-            let start = pairs.len();
-            for (a, sa) in own.iter().enumerate() {
-                for (b, sb) in own.iter().enumerate() {
-                    let (Some(ba), Some(bb)) = (sa.block, sb.block) else {
-                        continue;
-                    };
-                    if ba < bb {
-                        continue;
-                    }
-                    let diagonal = ba == bb;
-                    let base = if diagonal { 0 } else { base_of[&(ba, bb)] };
-                    pairs.push(Pair {
-                        row_slot: a,
-                        col_slot: b,
-                        diagonal,
-                        base,
-                    });
-                }
-            }
-            l.pairs = (start, pairs.len());
-        }
-        let nnz = row_idx.len();
-        let h = SparseSystem {
-            n,
-            col_ptr,
-            row_idx,
-            values: vec![0.0; nnz],
-            diag,
-            block_offsets: offsets,
-        };
+        let dims: Vec<usize> = free.iter().map(|&p| values.at(p).tangent_dim()).collect();
+        let (h, base_of) = lower_pattern(&layouts, &slots, &dims);
+        let pairs = block_pairs(&mut layouts, &slots, &base_of);
+        let n = h.n;
         let mut s = Structure {
             keys: free.iter().map(|&p| values.keys()[p]).collect(),
             free,
@@ -218,8 +270,8 @@ impl Structure {
             pairs,
             h,
             gradient: vec![0.0; n],
-            r_buf: vec![0.0; r_off],
-            j_buf: vec![0.0; j_off],
+            r_buf: vec![0.0; residuals],
+            j_buf: vec![0.0; jacobian_len],
             jacobian: None,
             unobserved,
             parallel: true,

@@ -33,29 +33,50 @@ pub enum Ordering {
     Custom(Vec<usize>),
 }
 
+/// The checks that H's and J's compressed columns share: `col_ptr` has n + 1 entries, starts
+/// at 0 and never decreases, and `row_idx` and `values` hold `col_ptr[n]` entries, so that
+/// every column's `col_ptr[j]..col_ptr[j + 1]` can be sliced. `what` ("" or "Jacobian ")
+/// starts the messages.
+pub(super) fn check_compressed_columns(
+    what: &str,
+    n: usize,
+    col_ptr: &[usize],
+    row_idx: &[usize],
+    values: &[f64],
+) -> Result<(), LinearSolverError> {
+    let invalid = |msg: String| Err(LinearSolverError::Invalid(msg));
+    if col_ptr.len() != n + 1 {
+        return invalid(format!(
+            "{what}col_ptr has length {}, expected n + 1 = {}",
+            col_ptr.len(),
+            n + 1
+        ));
+    }
+    if col_ptr[0] != 0 {
+        return invalid(format!("{what}col_ptr[0] is not 0"));
+    }
+    let nnz = col_ptr[n];
+    if row_idx.len() != nnz || values.len() != nnz {
+        return invalid(format!(
+            "{what}col_ptr[n] = {nnz}, but row_idx has {} and values {} entries",
+            row_idx.len(),
+            values.len()
+        ));
+    }
+    for j in 0..n {
+        if col_ptr[j] > col_ptr[j + 1] || col_ptr[j + 1] > nnz {
+            return invalid(format!("{what}col_ptr is not non-decreasing at column {j}"));
+        }
+    }
+    Ok(())
+}
+
 /// Checks the invariants documented on [`SparseSystem`], so that faer (which panics on a
 /// malformed pattern) only ever sees valid input.
 pub(super) fn check_system(h: &SparseSystem) -> Result<(), LinearSolverError> {
     let n = h.n;
     let invalid = |msg: String| Err(LinearSolverError::Invalid(msg));
-    if h.col_ptr.len() != n + 1 {
-        return invalid(format!(
-            "col_ptr has length {}, expected n + 1 = {}",
-            h.col_ptr.len(),
-            n + 1
-        ));
-    }
-    if h.col_ptr[0] != 0 {
-        return invalid("col_ptr[0] is not 0".into());
-    }
-    let nnz = h.col_ptr[n];
-    if h.row_idx.len() != nnz || h.values.len() != nnz {
-        return invalid(format!(
-            "col_ptr[n] = {nnz}, but row_idx has {} and values {} entries",
-            h.row_idx.len(),
-            h.values.len()
-        ));
-    }
+    check_compressed_columns("", n, &h.col_ptr, &h.row_idx, &h.values)?;
     if h.diag.len() != n {
         return invalid(format!(
             "diag has length {}, expected n = {n}",
@@ -64,9 +85,6 @@ pub(super) fn check_system(h: &SparseSystem) -> Result<(), LinearSolverError> {
     }
     for j in 0..n {
         let (start, end) = (h.col_ptr[j], h.col_ptr[j + 1]);
-        if start > end || end > nnz {
-            return invalid(format!("col_ptr is not non-decreasing at column {j}"));
-        }
         let rows = &h.row_idx[start..end];
         if rows.windows(2).any(|w| w[0] >= w[1]) {
             return invalid(format!(

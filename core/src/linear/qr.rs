@@ -8,7 +8,7 @@ use faer::sparse::linalg::qr::{QrSymbolicParams, SymbolicQr, factorize_symbolic_
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par};
 
-use super::cholesky::{check_damping, faer_error, scratch};
+use super::cholesky::{check_compressed_columns, check_damping, faer_error, scratch};
 use super::{JacobianSystem, LinearSolver, LinearSolverError, SparseSystem};
 
 /// Sparse QR least-squares solver working on the whitened Jacobian instead of the normal
@@ -69,20 +69,7 @@ impl Default for SparseQr {
 fn check_jacobian(j: &JacobianSystem) -> Result<(), LinearSolverError> {
     let (m, n) = (j.m, j.n);
     let invalid = |msg: String| Err(LinearSolverError::Invalid(msg));
-    if j.col_ptr.len() != n + 1 || j.col_ptr[0] != 0 {
-        return invalid(format!(
-            "Jacobian col_ptr must have length n + 1 = {} and start at 0",
-            n + 1
-        ));
-    }
-    let nnz = j.col_ptr[n];
-    if j.row_idx.len() != nnz || j.values.len() != nnz {
-        return invalid(format!(
-            "Jacobian col_ptr[n] = {nnz}, but row_idx has {} and values {} entries",
-            j.row_idx.len(),
-            j.values.len()
-        ));
-    }
+    check_compressed_columns("Jacobian ", n, &j.col_ptr, &j.row_idx, &j.values)?;
     if j.residual.len() != m {
         return invalid(format!(
             "residual has length {}, expected m = {m}",
@@ -91,11 +78,6 @@ fn check_jacobian(j: &JacobianSystem) -> Result<(), LinearSolverError> {
     }
     for c in 0..n {
         let (start, end) = (j.col_ptr[c], j.col_ptr[c + 1]);
-        if start > end || end > nnz {
-            return invalid(format!(
-                "Jacobian col_ptr is not non-decreasing at column {c}"
-            ));
-        }
         let rows = &j.row_idx[start..end];
         if rows.windows(2).any(|w| w[0] >= w[1]) || rows.last().is_some_and(|&i| i >= m) {
             return invalid(format!(

@@ -97,10 +97,20 @@ struct Elimination {
     z_off: Vec<usize>,
 }
 
-impl Elimination {
-    /// Partitions the pattern of `h` for `ordering`.
-    fn new(h: &SparseSystem, ordering: &SchurOrdering) -> Result<Self, LinearSolverError> {
-        check_system(h)?;
+/// The stored entries of `h`'s lower triangle: (row, column, index in its values).
+fn stored_entries(h: &SparseSystem) -> impl Iterator<Item = (usize, usize, usize)> + '_ {
+    (0..h.n).flat_map(move |j| (h.col_ptr[j]..h.col_ptr[j + 1]).map(move |p| (h.row_idx[p], j, p)))
+}
+
+/// H's variable blocks: their scalar offsets and each scalar's block.
+struct Blocks {
+    offsets: Vec<usize>,
+    block_of: Vec<usize>,
+}
+
+impl Blocks {
+    /// The blocks of `h` (one per scalar when it has no block offsets).
+    fn of(h: &SparseSystem) -> Result<Self, LinearSolverError> {
         let n = h.n;
         let offsets: Vec<usize> = if h.block_offsets.is_empty() {
             (0..=n).collect()
@@ -115,30 +125,42 @@ impl Elimination {
                 "block_offsets must increase strictly from 0 to n".into(),
             ));
         }
-        let nb = offsets.len().saturating_sub(1);
-        let dim = |b: usize| offsets[b + 1] - offsets[b];
         let mut block_of = vec![0; n];
-        for b in 0..nb {
-            block_of[offsets[b]..offsets[b + 1]].fill(b);
+        for (b, w) in offsets.windows(2).enumerate() {
+            block_of[w[0]..w[1]].fill(b);
         }
-        let entries = || {
-            (0..n).flat_map(move |j| {
-                (h.col_ptr[j]..h.col_ptr[j + 1]).map(move |p| (h.row_idx[p], j, p))
-            })
-        };
+        Ok(Self { offsets, block_of })
+    }
+
+    fn count(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+
+    fn dim(&self, b: usize) -> usize {
+        self.offsets[b + 1] - self.offsets[b]
+    }
+
+    /// Which blocks `ordering` eliminates: for [`SchurOrdering::Auto`], every block smaller
+    /// than all of its neighbours.
+    fn to_eliminate(
+        &self,
+        h: &SparseSystem,
+        ordering: &SchurOrdering,
+    ) -> Result<Vec<bool>, LinearSolverError> {
+        let nb = self.count();
         let mut eliminate = vec![false; nb];
         match ordering {
             SchurOrdering::Auto => {
                 let mut smallest_neighbour = vec![usize::MAX; nb];
-                for (i, j, _) in entries() {
-                    let (bi, bj) = (block_of[i], block_of[j]);
+                for (i, j, _) in stored_entries(h) {
+                    let (bi, bj) = (self.block_of[i], self.block_of[j]);
                     if bi != bj {
-                        smallest_neighbour[bi] = smallest_neighbour[bi].min(dim(bj));
-                        smallest_neighbour[bj] = smallest_neighbour[bj].min(dim(bi));
+                        smallest_neighbour[bi] = smallest_neighbour[bi].min(self.dim(bj));
+                        smallest_neighbour[bj] = smallest_neighbour[bj].min(self.dim(bi));
                     }
                 }
                 for b in 0..nb {
-                    eliminate[b] = smallest_neighbour[b] > dim(b);
+                    eliminate[b] = smallest_neighbour[b] > self.dim(b);
                 }
             }
             SchurOrdering::Blocks(blocks) => {
@@ -156,40 +178,71 @@ impl Elimination {
                 }
             }
         }
-        // Number the kept scalars in H's order, so the reduced system keeps H's lower
-        // triangle as its lower triangle.
-        let mut reduced_index = vec![usize::MAX; n];
-        let mut kept_offsets = vec![0];
-        let mut kept_block = vec![usize::MAX; nb];
-        let mut eliminated = Vec::new();
-        let mut elim_index = vec![usize::MAX; nb];
+        Ok(eliminate)
+    }
+}
+
+/// The kept blocks numbered in the reduced system and the eliminated ones in C.
+struct Numbering {
+    /// Scalar of H → its reduced index (`usize::MAX` if eliminated).
+    reduced_index: Vec<usize>,
+    kept_offsets: Vec<usize>,
+    /// Block → its number among the kept blocks (`usize::MAX` if eliminated).
+    kept_block: Vec<usize>,
+    eliminated: Vec<Eliminated>,
+    /// Block → its number among the eliminated blocks (`usize::MAX` if kept).
+    elim_index: Vec<usize>,
+    c_len: usize,
+}
+
+impl Numbering {
+    /// Numbers the kept scalars in H's order, so the reduced system keeps H's lower triangle
+    /// as its lower triangle.
+    fn new(blocks: &Blocks, eliminate: &[bool]) -> Self {
+        let nb = blocks.count();
+        let mut out = Self {
+            reduced_index: vec![usize::MAX; blocks.block_of.len()],
+            kept_offsets: vec![0],
+            kept_block: vec![usize::MAX; nb],
+            eliminated: Vec::new(),
+            elim_index: vec![usize::MAX; nb],
+            c_len: 0,
+        };
         let mut next = 0;
-        let mut c_len = 0;
         for b in 0..nb {
+            let (start, dim) = (blocks.offsets[b], blocks.dim(b));
             if eliminate[b] {
-                elim_index[b] = eliminated.len();
-                eliminated.push(Eliminated {
-                    start: offsets[b],
-                    dim: dim(b),
-                    c_off: c_len,
+                out.elim_index[b] = out.eliminated.len();
+                out.eliminated.push(Eliminated {
+                    start,
+                    dim,
+                    c_off: out.c_len,
                     couplings: (0, 0),
                 });
-                c_len += dim(b) * dim(b);
+                out.c_len += dim * dim;
             } else {
-                kept_block[b] = kept_offsets.len() - 1;
-                for (s, r) in reduced_index[offsets[b]..offsets[b + 1]]
-                    .iter_mut()
-                    .enumerate()
-                {
+                out.kept_block[b] = out.kept_offsets.len() - 1;
+                for (s, r) in out.reduced_index[start..start + dim].iter_mut().enumerate() {
                     *r = next + s;
                 }
-                next += dim(b);
-                kept_offsets.push(next);
+                next += dim;
+                out.kept_offsets.push(next);
             }
         }
+        out
+    }
+
+    /// The W blocks, each eliminated block's sorted by kept block, and the length of W; an
+    /// error if two eliminated blocks are connected.
+    fn couplings(
+        &mut self,
+        h: &SparseSystem,
+        blocks: &Blocks,
+        eliminate: &[bool],
+    ) -> Result<(Vec<Coupling>, usize), LinearSolverError> {
         let mut pairs = Vec::new();
-        for (i, j, _) in entries() {
-            let (bi, bj) = (block_of[i], block_of[j]);
+        for (i, j, _) in stored_entries(h) {
+            let (bi, bj) = (blocks.block_of[i], blocks.block_of[j]);
             match (eliminate[bi], eliminate[bj]) {
                 (true, true) if bi != bj => {
                     return Err(LinearSolverError::Invalid(format!(
@@ -197,8 +250,8 @@ impl Elimination {
                          (row {i}, column {j}); the eliminated blocks must be unconnected"
                     )));
                 }
-                (true, false) => pairs.push((elim_index[bi], kept_block[bj])),
-                (false, true) => pairs.push((elim_index[bj], kept_block[bi])),
+                (true, false) => pairs.push((self.elim_index[bi], self.kept_block[bj])),
+                (false, true) => pairs.push((self.elim_index[bj], self.kept_block[bi])),
                 _ => {}
             }
         }
@@ -207,46 +260,79 @@ impl Elimination {
         let mut couplings = Vec::with_capacity(pairs.len());
         let mut w_len = 0;
         let mut k = 0;
-        for (e, block) in eliminated.iter_mut().enumerate() {
+        for (e, block) in self.eliminated.iter_mut().enumerate() {
             let first = couplings.len();
             while k < pairs.len() && pairs[k].0 == e {
                 let kept = pairs[k].1;
                 couplings.push(Coupling { kept, w_off: w_len });
-                w_len += (kept_offsets[kept + 1] - kept_offsets[kept]) * block.dim;
+                w_len += (self.kept_offsets[kept + 1] - self.kept_offsets[kept]) * block.dim;
                 k += 1;
             }
             block.couplings = (first, couplings.len());
         }
+        Ok((couplings, w_len))
+    }
+
+    /// For each stored entry of H its slot in C or W (see [`Elimination::dest`]), and the
+    /// entries of A.
+    fn destinations(
+        &self,
+        h: &SparseSystem,
+        blocks: &Blocks,
+        eliminate: &[bool],
+        couplings: &[Coupling],
+    ) -> (Vec<usize>, Vec<(usize, usize, usize)>) {
         let coupling_of = |e: usize, kept: usize| {
-            let (first, last) = eliminated[e].couplings;
+            let (first, last) = self.eliminated[e].couplings;
             let found = couplings[first..last].partition_point(|c| c.kept < kept);
             couplings[first + found]
         };
         let mut dest = vec![KEPT; h.values.len()];
         let mut kept_entries = Vec::new();
-        for (i, j, p) in entries() {
-            let (bi, bj) = (block_of[i], block_of[j]);
-            let (li, lj) = (i - offsets[bi], j - offsets[bj]);
+        for (i, j, p) in stored_entries(h) {
+            let (bi, bj) = (blocks.block_of[i], blocks.block_of[j]);
+            let (li, lj) = (i - blocks.offsets[bi], j - blocks.offsets[bj]);
             dest[p] = match (eliminate[bi], eliminate[bj]) {
                 (true, true) => {
-                    let e = &eliminated[elim_index[bi]];
+                    let e = &self.eliminated[self.elim_index[bi]];
                     e.c_off + lj * e.dim + li
                 }
                 (false, true) => {
-                    let c = coupling_of(elim_index[bj], kept_block[bi]);
-                    c_len + c.w_off + lj * dim(bi) + li
+                    let c = coupling_of(self.elim_index[bj], self.kept_block[bi]);
+                    self.c_len + c.w_off + lj * blocks.dim(bi) + li
                 }
                 (true, false) => {
-                    let c = coupling_of(elim_index[bi], kept_block[bj]);
-                    c_len + c.w_off + li * dim(bj) + lj
+                    let c = coupling_of(self.elim_index[bi], self.kept_block[bj]);
+                    self.c_len + c.w_off + li * blocks.dim(bj) + lj
                 }
                 (false, false) => {
-                    kept_entries.push((reduced_index[i], reduced_index[j], p));
+                    kept_entries.push((self.reduced_index[i], self.reduced_index[j], p));
                     KEPT
                 }
             };
         }
-        let mut kept_of_reduced = vec![0; next];
+        (dest, kept_entries)
+    }
+}
+
+impl Elimination {
+    /// Partitions the pattern of `h` for `ordering`.
+    fn new(h: &SparseSystem, ordering: &SchurOrdering) -> Result<Self, LinearSolverError> {
+        check_system(h)?;
+        let blocks = Blocks::of(h)?;
+        let eliminate = blocks.to_eliminate(h, ordering)?;
+        let mut numbering = Numbering::new(&blocks, &eliminate);
+        let (couplings, w_len) = numbering.couplings(h, &blocks, &eliminate)?;
+        let (dest, kept_entries) = numbering.destinations(h, &blocks, &eliminate, &couplings);
+        let Numbering {
+            reduced_index,
+            kept_offsets,
+            eliminated,
+            c_len,
+            ..
+        } = numbering;
+        let reduced = kept_offsets.last().copied().unwrap_or(0);
+        let mut kept_of_reduced = vec![0; reduced];
         for k in 0..kept_offsets.len() - 1 {
             kept_of_reduced[kept_offsets[k]..kept_offsets[k + 1]].fill(k);
         }
@@ -257,7 +343,7 @@ impl Elimination {
             z_len += e.dim;
         }
         Ok(Self {
-            n,
+            n: h.n,
             reduced_index,
             kept_offsets,
             kept_block: kept_of_reduced,
