@@ -58,11 +58,15 @@ pub enum Vertex {
 impl Vertex {
     /// The dimension of the vertex's tangent space: 3, 6, 2 or 3.
     pub fn dim(&self) -> usize {
+        self.element().dim()
+    }
+
+    fn element(&self) -> Element<'_> {
         match self {
-            Vertex::Se2(_) => 3,
-            Vertex::Se3(_) => 6,
-            Vertex::Point2(_) => 2,
-            Vertex::Point3(_) => 3,
+            Vertex::Se2(p) => Element::Se2(p),
+            Vertex::Se3(p) => Element::Se3(p),
+            Vertex::Point2(p) => Element::Point2(p),
+            Vertex::Point3(p) => Element::Point3(p),
         }
     }
 
@@ -73,7 +77,7 @@ impl Vertex {
 
     /// Whether this belongs to a 3D graph.
     pub fn is_3d(&self) -> bool {
-        matches!(self, Vertex::Se3(_) | Vertex::Point3(_))
+        self.element().is_3d()
     }
 
     /// The g2o record tag that stores this kind of vertex, e.g. `VERTEX_SE2`.
@@ -88,12 +92,7 @@ impl Vertex {
 
     /// Whether every number of the estimate is finite.
     pub fn is_finite(&self) -> bool {
-        match self {
-            Vertex::Se2(p) => se2_is_finite(p),
-            Vertex::Se3(p) => se3_is_finite(p),
-            Vertex::Point2(p) => p.iter().all(|v| v.is_finite()),
-            Vertex::Point3(p) => p.iter().all(|v| v.is_finite()),
-        }
+        self.element().is_finite()
     }
 }
 
@@ -115,11 +114,15 @@ pub enum Measurement {
 impl Measurement {
     /// The dimension of the residual, which is the size of the information matrix: 3, 6, 2, 3.
     pub fn dim(&self) -> usize {
+        self.element().dim()
+    }
+
+    fn element(&self) -> Element<'_> {
         match self {
-            Measurement::Se2(_) => 3,
-            Measurement::Se3(_) => 6,
-            Measurement::Point2(_) => 2,
-            Measurement::Point3(_) => 3,
+            Measurement::Se2(p) => Element::Se2(p),
+            Measurement::Se3(p) => Element::Se3(p),
+            Measurement::Point2(p) => Element::Point2(p),
+            Measurement::Point3(p) => Element::Point3(p),
         }
     }
 
@@ -130,7 +133,7 @@ impl Measurement {
 
     /// Whether this belongs to a 3D graph.
     pub fn is_3d(&self) -> bool {
-        matches!(self, Measurement::Se3(_) | Measurement::Point3(_))
+        self.element().is_3d()
     }
 
     /// The g2o record tag that stores this kind of edge, e.g. `EDGE_SE2`.
@@ -145,12 +148,7 @@ impl Measurement {
 
     /// Whether every number of the measurement is finite.
     pub fn is_finite(&self) -> bool {
-        match self {
-            Measurement::Se2(p) => se2_is_finite(p),
-            Measurement::Se3(p) => se3_is_finite(p),
-            Measurement::Point2(p) => p.iter().all(|v| v.is_finite()),
-            Measurement::Point3(p) => p.iter().all(|v| v.is_finite()),
-        }
+        self.element().is_finite()
     }
 
     /// Whether a vertex can be this measurement's `from` end (always a pose of the same
@@ -193,13 +191,42 @@ impl Measurement {
     }
 }
 
-fn se2_is_finite(p: &Se2) -> bool {
-    let r = p.rotation();
-    p.translation().iter().all(|v| v.is_finite()) && r.cos().is_finite() && r.sin().is_finite()
+/// The value of a vertex or a measurement: both hold one of the same four kinds, so what
+/// depends only on the kind is written once here.
+enum Element<'a> {
+    Se2(&'a Se2),
+    Se3(&'a Se3),
+    Point2(&'a Vector2<f64>),
+    Point3(&'a Vector3<f64>),
 }
 
-fn se3_is_finite(p: &Se3) -> bool {
-    p.to_translation_quaternion().iter().all(|v| v.is_finite())
+impl Element<'_> {
+    fn dim(&self) -> usize {
+        match self {
+            Element::Se2(_) => 3,
+            Element::Se3(_) => 6,
+            Element::Point2(_) => 2,
+            Element::Point3(_) => 3,
+        }
+    }
+
+    fn is_3d(&self) -> bool {
+        matches!(self, Element::Se3(_) | Element::Point3(_))
+    }
+
+    fn is_finite(&self) -> bool {
+        match self {
+            Element::Se2(p) => {
+                let r = p.rotation();
+                p.translation().iter().all(|v| v.is_finite())
+                    && r.cos().is_finite()
+                    && r.sin().is_finite()
+            }
+            Element::Se3(p) => p.to_translation_quaternion().iter().all(|v| v.is_finite()),
+            Element::Point2(p) => p.iter().all(|v| v.is_finite()),
+            Element::Point3(p) => p.iter().all(|v| v.is_finite()),
+        }
+    }
 }
 
 /// How an edge is made robust in the file itself (Vertigo's records).

@@ -1253,42 +1253,46 @@ fn bad_robust_records_name_their_line_and_field() {
     );
     // EDGE_SWITCH_PRIOR
     let s = "VERTEX_SWITCH 5 1\n";
-    check(
-        &e(&format!("{s}EDGE_SWITCH_PRIOR 5 1\n")),
-        5,
-        Some("information"),
-        "missing",
-    );
-    check(
-        &e(&format!("{s}EDGE_SWITCH_PRIOR x 1 1\n")),
-        5,
-        Some("switch"),
-        "`x` is not a vertex id",
-    );
-    check(
-        &e(&format!("{s}EDGE_SWITCH_PRIOR 5 one 1\n")),
-        5,
-        Some("prior"),
-        "`one` is not a number",
-    );
-    check(
-        &e(&format!("{s}EDGE_SWITCH_PRIOR 5 1 inf\n")),
-        5,
-        Some("information"),
-        "not a finite number",
-    );
-    check(
-        &e(&format!("{s}EDGE_SWITCH_PRIOR 5 1 0\n")),
-        5,
-        Some("information"),
-        "`0` is out of range: the information of a switch prior must be positive",
-    );
-    check(
-        &e(&format!("{s}EDGE_SWITCH_PRIOR 5 1 -2\n")),
-        5,
-        Some("information"),
-        "must be positive",
-    );
+    for (text, line, field, needle) in [
+        (
+            format!("{s}EDGE_SWITCH_PRIOR 5 1\n"),
+            5,
+            Some("information"),
+            "missing",
+        ),
+        (
+            format!("{s}EDGE_SWITCH_PRIOR x 1 1\n"),
+            5,
+            Some("switch"),
+            "`x` is not a vertex id",
+        ),
+        (
+            format!("{s}EDGE_SWITCH_PRIOR 5 one 1\n"),
+            5,
+            Some("prior"),
+            "`one` is not a number",
+        ),
+        (
+            format!("{s}EDGE_SWITCH_PRIOR 5 1 inf\n"),
+            5,
+            Some("information"),
+            "not a finite number",
+        ),
+        (
+            format!("{s}EDGE_SWITCH_PRIOR 5 1 0\n"),
+            5,
+            Some("information"),
+            "`0` is out of range: the information of a switch prior must be positive",
+        ),
+        (
+            format!("{s}EDGE_SWITCH_PRIOR 5 1 -2\n"),
+            5,
+            Some("information"),
+            "must be positive",
+        ),
+    ] {
+        check(&e(&text), line, field, needle);
+    }
     let unknown = e("EDGE_SWITCH_PRIOR 6 1 1\nVERTEX_SWITCH 5 1\n");
     check(
         &unknown,
@@ -1334,56 +1338,58 @@ fn bad_robust_records_name_their_line_and_field() {
         ),
         "{truncated:?}"
     );
-    check(
-        &e("EDGE_SE2_SWITCHABLE 0 2 s 2 0 0 1 0 0 1 0 1\n"),
-        4,
-        Some("switch"),
-        "`s` is not a vertex id",
-    );
-    check(
-        &e(&format!("{s}EDGE_SE2_SWITCHABLE 0 2 5 2 0 x 1 0 0 1 0 1\n")),
-        5,
-        Some("theta"),
-        "`x` is not a number",
-    );
-    check(
-        &e("EDGE_SE2_SWITCHABLE 0 2 7 2 0 0 1 0 0 1 0 1\n"),
-        4,
-        Some("switch"),
-        "switch 7 is not defined",
-    );
-    check(
-        &e("EDGE_SE2_SWITCHABLE 0 2 1 2 0 0 1 0 0 1 0 1\n"),
-        4,
-        Some("switch"),
-        "1 is a VERTEX_SE2, not a switch",
-    );
-    check(
-        &e(&format!("{s}EDGE_SE2_SWITCHABLE 0 5 5 2 0 0 1 0 0 1 0 1\n")),
-        5,
-        Some("to"),
-        "vertex 5 is a switch (the VERTEX_SWITCH on line 4), not a VERTEX_SE2",
-    );
-    check(
-        &e(&format!("{s}EDGE_SE2 5 1 2 0 0 1 0 0 1 0 1\n")),
-        5,
-        Some("from"),
-        "vertex 5 is a switch",
-    );
-    check(
-        &e(&format!("{s}EDGE_SE2_SWITCHABLE 0 2 5 2 0 0 1 2 0 1 0 1\n")),
-        5,
-        Some("information"),
-        "not positive definite",
-    );
-    check(
-        &e(&format!(
-            "{s}EDGE_SE3_SWITCHABLE 0 2 5 0 0 0 0 0 0 1 {INFO6}\n"
-        )),
-        5,
-        None,
-        "mixed 2D and 3D",
-    );
+    for (text, line, field, needle) in [
+        (
+            "EDGE_SE2_SWITCHABLE 0 2 s 2 0 0 1 0 0 1 0 1\n".to_owned(),
+            4,
+            Some("switch"),
+            "`s` is not a vertex id",
+        ),
+        (
+            format!("{s}EDGE_SE2_SWITCHABLE 0 2 5 2 0 x 1 0 0 1 0 1\n"),
+            5,
+            Some("theta"),
+            "`x` is not a number",
+        ),
+        (
+            "EDGE_SE2_SWITCHABLE 0 2 7 2 0 0 1 0 0 1 0 1\n".to_owned(),
+            4,
+            Some("switch"),
+            "switch 7 is not defined",
+        ),
+        (
+            "EDGE_SE2_SWITCHABLE 0 2 1 2 0 0 1 0 0 1 0 1\n".to_owned(),
+            4,
+            Some("switch"),
+            "1 is a VERTEX_SE2, not a switch",
+        ),
+        (
+            format!("{s}EDGE_SE2_SWITCHABLE 0 5 5 2 0 0 1 0 0 1 0 1\n"),
+            5,
+            Some("to"),
+            "vertex 5 is a switch (the VERTEX_SWITCH on line 4), not a VERTEX_SE2",
+        ),
+        (
+            format!("{s}EDGE_SE2 5 1 2 0 0 1 0 0 1 0 1\n"),
+            5,
+            Some("from"),
+            "vertex 5 is a switch",
+        ),
+        (
+            format!("{s}EDGE_SE2_SWITCHABLE 0 2 5 2 0 0 1 2 0 1 0 1\n"),
+            5,
+            Some("information"),
+            "not positive definite",
+        ),
+        (
+            format!("{s}EDGE_SE3_SWITCHABLE 0 2 5 0 0 0 0 0 0 1 {INFO6}\n"),
+            5,
+            None,
+            "mixed 2D and 3D",
+        ),
+    ] {
+        check(&e(&text), line, field, needle);
+    }
     // A switch in a file without poses may not be an edge's end either.
     check(
         &error("VERTEX_SWITCH 1 1\nEDGE_SE2_SWITCHABLE 0 1 1 1 0 0 1 0 0 1 0 1\n"),

@@ -136,12 +136,15 @@ fn too_many_fields_name_the_first_extra_column() {
         ("point2 0 1 2 0 0 0 0 0", "column 9"),
         ("angle 0 1 2 3", "column 5"),
     ];
-    for (line, field) in cases {
+    each_fails(&cases, |kind| matches!(kind, FileErrorKind::Invalid { .. }));
+}
+
+/// Each line, after a good one, fails on line 2 in the field given with it, with an error
+/// that `expected` accepts.
+fn each_fails(cases: &[(&str, &str)], expected: fn(&FileErrorKind) -> bool) {
+    for &(line, field) in cases {
         let kind = error_at(&format!("{GOOD}{line}\n"), 2, field);
-        assert!(
-            matches!(kind, FileErrorKind::Invalid { .. }),
-            "{line}: {kind:?}"
-        );
+        assert!(expected(&kind), "{line}: {kind:?}");
     }
 }
 
@@ -168,13 +171,9 @@ fn bad_numbers_name_their_field() {
         ("point2 0 1 -infinity 0 0 0 0", "y"),
         ("angle 0 0 inf", "value[2]"),
     ];
-    for (line, field) in not_finite {
-        let kind = error_at(&format!("{GOOD}{line}\n"), 2, field);
-        assert!(
-            matches!(kind, FileErrorKind::NotFinite { .. }),
-            "{line}: {kind:?}"
-        );
-    }
+    each_fails(&not_finite, |kind| {
+        matches!(kind, FileErrorKind::NotFinite { .. })
+    });
 }
 
 #[test]

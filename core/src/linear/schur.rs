@@ -209,9 +209,9 @@ impl Numbering {
             c_len: 0,
         };
         let mut next = 0;
-        for b in 0..nb {
+        for (b, &gone) in eliminate.iter().enumerate() {
             let (start, dim) = (blocks.offsets[b], blocks.dim(b));
-            if eliminate[b] {
+            if gone {
                 out.elim_index[b] = out.eliminated.len();
                 out.eliminated.push(Eliminated {
                     start,
