@@ -1,5 +1,5 @@
-//! The g2o and TORO readers: one tokenizer, one record table per format, and the checks that
-//! need the whole file (edge ends, FIX ids) at the end.
+//! The g2o and TORO readers: one tokenizer, the record table of [`super::records`], and the
+//! checks that need the whole file (edge ends, FIX ids) at the end.
 
 use std::collections::{BTreeMap, HashMap};
 

@@ -68,6 +68,7 @@ pub(crate) fn heading(r: &So2) -> f64 {
 /// within an ulp or two, and ± 2π adds the rounding of 2π itself.
 const HEADING_SEARCH_ULPS: usize = 16;
 
+/// x y θ of a planar pose, θ as [`heading`] finds it.
 pub(super) fn xyt(p: &Se2) -> [f64; 3] {
     let t = p.translation();
     [t.x, t.y, heading(p.rotation())]
