@@ -19,6 +19,7 @@
 //! | [`calib`] | sensor models with calibration variables, covariance variables, the four formulations |
 //! | [`datasets`] | converters from real robots' logs to calibration data sets |
 //! | [`corrupt`] | outlier loop closures as Vertigo's `generateDataset.py` draws them |
+//! | [`datasets`] | adapters for published data sets in their own formats (libRSF) |
 //!
 //! The `sextant` program (`src/cli/`, built with the default `cli` feature) is a thin shell
 //! over them.
@@ -70,10 +71,26 @@ pub enum SlamError {
     /// A calibration data set or simulation is unusable.
     #[error(transparent)]
     Calibration(#[from] calib::CalibrationError),
-    /// The graph is inconsistent.
+    /// The graph fails [`graph::PoseGraph::validate`] or an edge cannot become a factor.
+    #[error(transparent)]
+    PoseGraph(#[from] graph::PoseGraphError),
+    /// A picture could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] plot::PlotError),
+    /// Two trajectories could not be compared.
+    #[error(transparent)]
+    Metrics(#[from] metrics::MetricsError),
+    /// Deprecated: being replaced by the typed variants above (one per concern); a catch-all
+    /// message kept until the last users move off it.
     #[error("{message}")]
     Graph {
         /// What is wrong, with the file and line where known.
         message: String,
     },
+}
+
+impl From<graph::GraphError> for SlamError {
+    fn from(e: graph::GraphError) -> Self {
+        SlamError::PoseGraph(e.into())
+    }
 }

@@ -295,7 +295,7 @@ fn errors(
     } else {
         Alignment::Se2
     };
-    evaluate(&est, &gt, align)
+    Ok(evaluate(&est, &gt, align)?)
 }
 
 /// The graph format a path's extension asks for: TORO for `.graph`, g2o otherwise.

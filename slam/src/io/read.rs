@@ -1,12 +1,13 @@
-//! The g2o and TORO readers: one tokenizer, one record table per format, and the checks that
-//! need the whole file (edge ends, FIX ids) at the end.
+//! The g2o and TORO readers: one tokenizer, the record table of [`super::records`], and the
+//! checks that need the whole file (edge ends, FIX ids) at the end.
 
 use std::collections::{BTreeMap, HashMap};
 
-use nalgebra::{DMatrix, Quaternion, UnitQuaternion, Vector2, Vector3};
-use sextant_manifolds::{LieGroup, Se2, Se3, So3};
+use nalgebra::{DMatrix, Quaternion, UnitQuaternion, Vector3};
+use sextant_manifolds::{LieGroup, Se3, So3};
 
 use super::error::{FileError, FileErrorKind, Warning};
+use super::records::{self, Layout};
 use super::{Format, Loaded, ReadOptions};
 use crate::graph::{
     Edge, Measurement, PoseGraph, RobustTag, Switch, Vertex, describe_spectrum,
@@ -44,6 +45,25 @@ pub(crate) fn as_text<'a>(bytes: &'a [u8], name: &str) -> Result<&'a str, FileEr
     Ok(text.strip_prefix('\u{feff}').unwrap_or(text))
 }
 
+/// Checks text that is already decoded (so [`as_text`] was not called on it) for NUL bytes,
+/// and returns it without a UTF-8 byte-order mark.
+pub(crate) fn decoded_text<'a>(text: &'a str, name: &str) -> Result<&'a str, FileError> {
+    as_text(text.as_bytes(), name)
+}
+
+/// A field that must be a finite number.
+pub(crate) fn finite_number(text: &str) -> Result<f64, FileErrorKind> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err(FileErrorKind::NotFinite {
+            text: text.to_owned(),
+        }),
+        Err(_) => Err(FileErrorKind::NotANumber {
+            text: text.to_owned(),
+        }),
+    }
+}
+
 /// The lines of `text` with their 1-based numbers and end offsets, comments removed. Lines end
 /// at `\n` (a `\r` before it is whitespace like any other); a file with `\r` but no `\n` is
 /// taken to use old Mac line ends.
@@ -64,45 +84,13 @@ pub(crate) fn lines(text: &str) -> impl Iterator<Item = (usize, usize, &str)> {
     })
 }
 
-/// Where a record's fields are, by name, for the messages.
-struct Layout {
-    tag: &'static str,
-    /// The fields before the information matrix.
-    head: &'static [&'static str],
-    /// How many numbers of information follow.
-    info: usize,
-}
-
-impl Layout {
-    fn len(&self) -> usize {
-        self.head.len() + self.info
-    }
-}
-
-const POSE2: &[&str] = &["id", "x", "y", "theta"];
-const EDGE2: &[&str] = &["from", "to", "x", "y", "theta"];
-const POSE3Q: &[&str] = &["id", "x", "y", "z", "qx", "qy", "qz", "qw"];
-const EDGE3Q: &[&str] = &["from", "to", "x", "y", "z", "qx", "qy", "qz", "qw"];
-const POINT2: &[&str] = &["id", "x", "y"];
-const POINT3: &[&str] = &["id", "x", "y", "z"];
-const EDGE_XY: &[&str] = &["from", "to", "x", "y"];
-const EDGE_XYZ: &[&str] = &["from", "to", "offset", "x", "y", "z"];
-const POSE3E: &[&str] = &["id", "x", "y", "z", "roll", "pitch", "yaw"];
-const EDGE3E: &[&str] = &["from", "to", "x", "y", "z", "roll", "pitch", "yaw"];
-const SWITCH: &[&str] = &["id", "value"];
-const SWITCH_PRIOR: &[&str] = &["switch", "prior", "information"];
-const EDGE2_SWITCHABLE: &[&str] = &["from", "to", "switch", "x", "y", "theta"];
-const EDGE3Q_SWITCHABLE: &[&str] = &[
-    "from", "to", "switch", "x", "y", "z", "qx", "qy", "qz", "qw",
-];
-const EDGE2_MAXMIX: &[&str] = &["from", "to", "weight", "x", "y", "theta"];
-
 /// One line's fields, with the messages' vocabulary.
-struct Record<'a> {
+pub(super) struct Record<'a> {
     name: &'a str,
-    line: usize,
-    tag: &'a str,
-    fields: Vec<&'a str>,
+    pub(super) line: usize,
+    /// The tag as the file spells it.
+    pub(super) tag: &'a str,
+    pub(super) fields: Vec<&'a str>,
     layout: &'static Layout,
 }
 
@@ -114,11 +102,11 @@ impl Record<'_> {
         }
     }
 
-    fn error(&self, field: Option<String>, kind: FileErrorKind) -> FileError {
+    pub(super) fn error(&self, field: Option<String>, kind: FileErrorKind) -> FileError {
         FileError::new(self.name, self.line, field, kind)
     }
 
-    fn field_error(&self, k: usize, kind: FileErrorKind) -> FileError {
+    pub(super) fn field_error(&self, k: usize, kind: FileErrorKind) -> FileError {
         self.error(Some(self.field_name(k)), kind)
     }
 
@@ -135,7 +123,7 @@ impl Record<'_> {
         })
     }
 
-    fn id(&self, k: usize) -> Result<u64, FileError> {
+    pub(super) fn id(&self, k: usize) -> Result<u64, FileError> {
         let text = self.text(k, self.field_name(k), self.layout.len())?;
         text.parse().map_err(|_| {
             self.field_error(
@@ -147,26 +135,17 @@ impl Record<'_> {
         })
     }
 
-    fn num(&self, k: usize) -> Result<f64, FileError> {
+    pub(super) fn num(&self, k: usize) -> Result<f64, FileError> {
         let text = self.text(k, self.field_name(k), self.layout.len())?;
-        let kind = match text.parse::<f64>() {
-            Ok(v) if v.is_finite() => return Ok(v),
-            Ok(_) => FileErrorKind::NotFinite {
-                text: text.to_owned(),
-            },
-            Err(_) => FileErrorKind::NotANumber {
-                text: text.to_owned(),
-            },
-        };
-        Err(self.field_error(k, kind))
+        finite_number(text).map_err(|kind| self.field_error(k, kind))
     }
 
-    fn out_of_range(&self, k: usize, range: &'static str) -> FileError {
+    pub(super) fn out_of_range(&self, k: usize, range: &'static str) -> FileError {
         let text = self.fields.get(k).copied().unwrap_or_default().to_owned();
         self.field_error(k, FileErrorKind::OutOfRange { text, range })
     }
 
-    fn nums<const N: usize>(&self, start: usize) -> Result<[f64; N], FileError> {
+    pub(super) fn nums<const N: usize>(&self, start: usize) -> Result<[f64; N], FileError> {
         let mut out = [0.0; N];
         for (i, v) in out.iter_mut().enumerate() {
             *v = self.num(start + i)?;
@@ -175,26 +154,12 @@ impl Record<'_> {
     }
 
     /// The information numbers, in file order.
-    fn info_numbers(&self) -> Result<Vec<f64>, FileError> {
+    pub(super) fn info_numbers(&self) -> Result<Vec<f64>, FileError> {
         let start = self.layout.head.len();
         (start..start + self.layout.info)
             .map(|k| self.num(k))
             .collect()
     }
-}
-
-/// Fills a symmetric n×n matrix from the upper triangle listed row by row (g2o's order).
-fn upper_triangle(n: usize, values: &[f64]) -> DMatrix<f64> {
-    let mut m = DMatrix::zeros(n, n);
-    let mut k = 0;
-    for i in 0..n {
-        for j in i..n {
-            m[(i, j)] = values[k];
-            m[(j, i)] = values[k];
-            k += 1;
-        }
-    }
-    m
 }
 
 /// Warnings, at most [`WARNINGS_PER_KIND`] of each kind listed, the rest counted.
@@ -236,7 +201,7 @@ impl Warnings {
 }
 
 /// The reader's state across lines.
-struct Reader<'a> {
+pub(super) struct Reader<'a> {
     name: &'a str,
     format: Format,
     opts: &'a ReadOptions,
@@ -264,22 +229,7 @@ pub(crate) fn parse(
     opts: &ReadOptions,
     progress: &mut dyn FnMut(u64, u64),
 ) -> Result<Loaded, FileError> {
-    if let Some(offset) = text.bytes().position(|b| b == 0) {
-        let line = 1 + text.as_bytes()[..offset]
-            .iter()
-            .filter(|&&b| b == b'\n')
-            .count();
-        return Err(FileError::new(
-            name,
-            line,
-            None,
-            FileErrorKind::Binary {
-                what: "a NUL byte",
-                offset,
-            },
-        ));
-    }
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let text = decoded_text(text, name)?;
     let mut reader = Reader {
         name,
         format,
@@ -312,284 +262,28 @@ pub(crate) fn parse(
 
 impl<'a> Reader<'a> {
     fn record(&mut self, line: usize, tag: &'a str, fields: Vec<&'a str>) -> Result<(), FileError> {
-        let layout = match (self.format, tag) {
-            (Format::G2o, "VERTEX_SE2") => &Layout {
-                tag: "VERTEX_SE2",
-                head: POSE2,
-                info: 0,
-            },
-            (Format::G2o, "EDGE_SE2") => &Layout {
-                tag: "EDGE_SE2",
-                head: EDGE2,
-                info: 6,
-            },
-            (Format::G2o, "VERTEX_SE3:QUAT") => &Layout {
-                tag: "VERTEX_SE3:QUAT",
-                head: POSE3Q,
-                info: 0,
-            },
-            (Format::G2o, "EDGE_SE3:QUAT") => &Layout {
-                tag: "EDGE_SE3:QUAT",
-                head: EDGE3Q,
-                info: 21,
-            },
-            (Format::G2o, "VERTEX_XY") => &Layout {
-                tag: "VERTEX_XY",
-                head: POINT2,
-                info: 0,
-            },
-            (Format::G2o, "EDGE_SE2_XY") => &Layout {
-                tag: "EDGE_SE2_XY",
-                head: EDGE_XY,
-                info: 3,
-            },
-            (Format::G2o, "VERTEX_TRACKXYZ") => &Layout {
-                tag: "VERTEX_TRACKXYZ",
-                head: POINT3,
-                info: 0,
-            },
-            (Format::G2o, "EDGE_SE3_TRACKXYZ") => &Layout {
-                tag: "EDGE_SE3_TRACKXYZ",
-                head: EDGE_XYZ,
-                info: 6,
-            },
-            (Format::G2o, "VERTEX_SWITCH") => &Layout {
-                tag: "VERTEX_SWITCH",
-                head: SWITCH,
-                info: 0,
-            },
-            (Format::G2o, "EDGE_SWITCH_PRIOR") => &Layout {
-                tag: "EDGE_SWITCH_PRIOR",
-                head: SWITCH_PRIOR,
-                info: 0,
-            },
-            (Format::G2o, "EDGE_SE2_SWITCHABLE") => &Layout {
-                tag: "EDGE_SE2_SWITCHABLE",
-                head: EDGE2_SWITCHABLE,
-                info: 6,
-            },
-            // Vertigo's name and g2o's for the same record.
-            (Format::G2o, "EDGE_SE3_SWITCHABLE" | "EDGE_SE3:QUAT_SWITCHABLE") => &Layout {
-                tag: "EDGE_SE3_SWITCHABLE",
-                head: EDGE3Q_SWITCHABLE,
-                info: 21,
-            },
-            (Format::G2o, "EDGE_SE2_MAXMIX") => &Layout {
-                tag: "EDGE_SE2_MAXMIX",
-                head: EDGE2_MAXMIX,
-                info: 6,
-            },
-            (Format::G2o, "PARAMS_SE3OFFSET") => &Layout {
-                tag: "PARAMS_SE3OFFSET",
-                head: POSE3Q,
-                info: 0,
-            },
-            (Format::Toro, "VERTEX2" | "VERTEX") => &Layout {
-                tag: "VERTEX2",
-                head: POSE2,
-                info: 0,
-            },
-            (Format::Toro, "EDGE2" | "EDGE") => &Layout {
-                tag: "EDGE2",
-                head: EDGE2,
-                info: 6,
-            },
-            (Format::Toro, "VERTEX3") => &Layout {
-                tag: "VERTEX3",
-                head: POSE3E,
-                info: 0,
-            },
-            (Format::Toro, "EDGE3") => &Layout {
-                tag: "EDGE3",
-                head: EDGE3E,
-                info: 21,
-            },
-            (_, "FIX") => &Layout {
-                tag: "FIX",
-                head: &[],
-                info: 0,
-            },
-            _ => {
-                let entry = self.unknown.entry(tag.to_owned()).or_insert((line, 0));
-                entry.1 += 1;
-                return Ok(());
-            }
+        let Some(spec) = records::spec_of(self.format, tag) else {
+            let entry = self.unknown.entry(tag.to_owned()).or_insert((line, 0));
+            entry.1 += 1;
+            return Ok(());
         };
         let rec = Record {
             name: self.name,
             line,
             tag,
             fields,
-            layout,
+            layout: &spec.layout,
         };
-        match layout.tag {
-            "FIX" => return self.fix(&rec),
-            "PARAMS_SE3OFFSET" => return self.params_offset(&rec),
-            _ => {}
+        (spec.read)(self, &rec)?;
+        if !spec.layout.variadic {
+            self.extra_fields(&rec);
         }
-        match layout.tag {
-            "VERTEX_SE2" | "VERTEX2" => {
-                let id = rec.id(0)?;
-                let [x, y, theta] = rec.nums(1)?;
-                self.vertex(&rec, id, Vertex::Se2(Se2::new(x, y, theta)))?;
-            }
-            "VERTEX_SE3:QUAT" => {
-                let id = rec.id(0)?;
-                let pose = self.pose_quaternion(&rec, 1)?;
-                self.vertex(&rec, id, Vertex::Se3(pose))?;
-            }
-            "VERTEX3" => {
-                let id = rec.id(0)?;
-                let pose = pose_euler(&rec, 1)?;
-                self.vertex(&rec, id, Vertex::Se3(pose))?;
-            }
-            "VERTEX_XY" => {
-                let id = rec.id(0)?;
-                let [x, y] = rec.nums(1)?;
-                self.vertex(&rec, id, Vertex::Point2(Vector2::new(x, y)))?;
-            }
-            "VERTEX_TRACKXYZ" => {
-                let id = rec.id(0)?;
-                let [x, y, z] = rec.nums(1)?;
-                self.vertex(&rec, id, Vertex::Point3(Vector3::new(x, y, z)))?;
-            }
-            "EDGE_SE2" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let [x, y, theta] = rec.nums(2)?;
-                let info = upper_triangle(3, &rec.info_numbers()?);
-                self.edge(
-                    &rec,
-                    from,
-                    to,
-                    Measurement::Se2(Se2::new(x, y, theta)),
-                    info,
-                    None,
-                )?;
-            }
-            "EDGE2" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let [x, y, theta] = rec.nums(2)?;
-                // TORO lists xx, xy, yy, θθ, xθ, yθ.
-                let v = rec.info_numbers()?;
-                let info = upper_triangle(3, &[v[0], v[1], v[4], v[2], v[5], v[3]]);
-                self.edge(
-                    &rec,
-                    from,
-                    to,
-                    Measurement::Se2(Se2::new(x, y, theta)),
-                    info,
-                    None,
-                )?;
-            }
-            "EDGE_SE3:QUAT" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let pose = self.pose_quaternion(&rec, 2)?;
-                let info = upper_triangle(6, &rec.info_numbers()?);
-                self.edge(&rec, from, to, Measurement::Se3(pose), info, None)?;
-            }
-            "EDGE3" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let pose = pose_euler(&rec, 2)?;
-                let mut info = upper_triangle(6, &rec.info_numbers()?);
-                toro3_to_g2o_information(&mut info);
-                if !info.iter().all(|v| v.is_finite()) {
-                    return Err(rec.error(
-                        Some("information".into()),
-                        FileErrorKind::Inconsistent(
-                            "the information overflows when converted from roll-pitch-yaw to \
-                             g2o's quaternion coordinates (×4)"
-                                .into(),
-                        ),
-                    ));
-                }
-                self.edge(&rec, from, to, Measurement::Se3(pose), info, None)?;
-            }
-            "EDGE_SE2_XY" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let [x, y] = rec.nums(2)?;
-                let info = upper_triangle(2, &rec.info_numbers()?);
-                self.edge(
-                    &rec,
-                    from,
-                    to,
-                    Measurement::Point2(Vector2::new(x, y)),
-                    info,
-                    None,
-                )?;
-            }
-            "EDGE_SE3_TRACKXYZ" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let offset = rec.id(2)?;
-                let [x, y, z] = rec.nums(3)?;
-                let mut point = Vector3::new(x, y, z);
-                let mut info = upper_triangle(3, &rec.info_numbers()?);
-                self.apply_offset(&rec, offset, &mut point, &mut info)?;
-                self.edge(&rec, from, to, Measurement::Point3(point), info, None)?;
-            }
-            "VERTEX_SWITCH" => {
-                let id = rec.id(0)?;
-                let [value] = rec.nums(1)?;
-                self.switch(&rec, id, value)?;
-            }
-            "EDGE_SWITCH_PRIOR" => {
-                let id = rec.id(0)?;
-                let [mean, information] = rec.nums(1)?;
-                if information <= 0.0 {
-                    return Err(
-                        rec.out_of_range(2, "the information of a switch prior must be positive")
-                    );
-                }
-                self.switch_priors.push((id, mean, information, rec.line));
-            }
-            "EDGE_SE2_SWITCHABLE" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let switch = rec.id(2)?;
-                let [x, y, theta] = rec.nums(3)?;
-                let info = upper_triangle(3, &rec.info_numbers()?);
-                self.edge(
-                    &rec,
-                    from,
-                    to,
-                    Measurement::Se2(Se2::new(x, y, theta)),
-                    info,
-                    Some(RobustTag::Switchable { switch }),
-                )?;
-            }
-            "EDGE_SE3_SWITCHABLE" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let switch = rec.id(2)?;
-                let pose = self.pose_quaternion(&rec, 3)?;
-                let info = upper_triangle(6, &rec.info_numbers()?);
-                self.edge(
-                    &rec,
-                    from,
-                    to,
-                    Measurement::Se3(pose),
-                    info,
-                    Some(RobustTag::Switchable { switch }),
-                )?;
-            }
-            "EDGE_SE2_MAXMIX" => {
-                let (from, to) = (rec.id(0)?, rec.id(1)?);
-                let weight = rec.num(2)?;
-                if !(weight > 0.0 && weight <= 1.0) {
-                    return Err(rec.out_of_range(2, "the null-hypothesis weight must be in (0, 1]"));
-                }
-                let [x, y, theta] = rec.nums(3)?;
-                let info = upper_triangle(3, &rec.info_numbers()?);
-                self.edge(
-                    &rec,
-                    from,
-                    to,
-                    Measurement::Se2(Se2::new(x, y, theta)),
-                    info,
-                    Some(RobustTag::MaxMixture { weight }),
-                )?;
-            }
-            _ => {}
-        }
-        self.extra_fields(&rec);
         Ok(())
+    }
+
+    /// An `EDGE_SWITCH_PRIOR`, kept until the end because g2o allows records in any order.
+    pub(super) fn switch_prior(&mut self, rec: &Record<'_>, id: u64, mean: f64, information: f64) {
+        self.switch_priors.push((id, mean, information, rec.line));
     }
 
     fn extra_fields(&mut self, rec: &Record<'_>) {
@@ -626,7 +320,12 @@ impl<'a> Reader<'a> {
         }
     }
 
-    fn vertex(&mut self, rec: &Record<'_>, id: u64, vertex: Vertex) -> Result<(), FileError> {
+    pub(super) fn vertex(
+        &mut self,
+        rec: &Record<'_>,
+        id: u64,
+        vertex: Vertex,
+    ) -> Result<(), FileError> {
         self.check_dimension(rec, vertex.is_3d())?;
         if let Some(&first_line) = self.vertex_lines.get(&id) {
             return Err(rec.field_error(0, FileErrorKind::DuplicateVertex { id, first_line }));
@@ -637,7 +336,12 @@ impl<'a> Reader<'a> {
     }
 
     /// A switch variable; its id shares the vertices' id space, so it must not repeat one.
-    fn switch(&mut self, rec: &Record<'_>, id: u64, value: f64) -> Result<(), FileError> {
+    pub(super) fn switch(
+        &mut self,
+        rec: &Record<'_>,
+        id: u64,
+        value: f64,
+    ) -> Result<(), FileError> {
         if let Some(&first_line) = self.vertex_lines.get(&id) {
             return Err(rec.field_error(0, FileErrorKind::DuplicateVertex { id, first_line }));
         }
@@ -653,7 +357,7 @@ impl<'a> Reader<'a> {
         Ok(())
     }
 
-    fn edge(
+    pub(super) fn edge(
         &mut self,
         rec: &Record<'_>,
         from: u64,
@@ -711,7 +415,7 @@ impl<'a> Reader<'a> {
         Ok(())
     }
 
-    fn fix(&mut self, rec: &Record<'_>) -> Result<(), FileError> {
+    pub(super) fn fix(&mut self, rec: &Record<'_>) -> Result<(), FileError> {
         let name = |k: usize| format!("id[{k}]");
         if rec.fields.is_empty() {
             return Err(rec.error(
@@ -738,7 +442,7 @@ impl<'a> Reader<'a> {
         Ok(())
     }
 
-    fn params_offset(&mut self, rec: &Record<'_>) -> Result<(), FileError> {
+    pub(super) fn params_offset(&mut self, rec: &Record<'_>) -> Result<(), FileError> {
         let id = rec.id(0)?;
         let offset = self.pose_quaternion(rec, 1)?;
         if let Some((_, first)) = self.offsets.get(&id) {
@@ -750,14 +454,13 @@ impl<'a> Reader<'a> {
             ));
         }
         self.offsets.insert(id, (offset, rec.line));
-        self.extra_fields(rec);
         Ok(())
     }
 
     /// Folds a g2o sensor offset into an `EDGE_SE3_TRACKXYZ` measurement, which g2o expresses
     /// in the sensor frame (pose ∘ offset): in the pose frame the point is offset · p and the
     /// information R I Rᵀ.
-    fn apply_offset(
+    pub(super) fn apply_offset(
         &mut self,
         rec: &Record<'_>,
         id: u64,
@@ -804,7 +507,11 @@ impl<'a> Reader<'a> {
     }
 
     /// x y z qx qy qz qw from field `start` on.
-    fn pose_quaternion(&mut self, rec: &Record<'_>, start: usize) -> Result<Se3, FileError> {
+    pub(super) fn pose_quaternion(
+        &mut self,
+        rec: &Record<'_>,
+        start: usize,
+    ) -> Result<Se3, FileError> {
         let [x, y, z] = rec.nums(start)?;
         let q = rec.nums::<4>(start + 3)?;
         let rotation = self.quaternion(rec, q)?;
@@ -857,90 +564,22 @@ impl<'a> Reader<'a> {
             && graph.switches.is_empty()
             && switch_priors.is_empty()
         {
-            if let Some((tag, &(line, _))) = unknown.iter().min_by_key(|(_, (line, _))| *line) {
-                return Err(FileError::new(
-                    name,
-                    0,
-                    None,
-                    FileErrorKind::NothingRecognised {
-                        format: format.name(),
-                        tag: tag.clone(),
-                        line,
-                        count: unknown.values().map(|&(_, count)| count).sum(),
-                    },
-                ));
-            }
-            if fix_lines.is_empty() {
-                return Err(FileError::new(name, 0, None, FileErrorKind::Empty));
-            }
+            nothing_read(name, format, &unknown, fix_lines.is_empty())?;
         }
         attach_switch_priors(&mut graph, &switch_priors, name)?;
         check_switch_references(&graph, name)?;
         if graph.has_vertices() {
-            for e in &graph.edges {
-                for (end, id) in [("from", e.from), ("to", e.to)] {
-                    if !graph.vertices.contains_key(&id) {
-                        return Err(FileError::new(
-                            name,
-                            e.line,
-                            Some(end.into()),
-                            FileErrorKind::UnknownVertex { id },
-                        ));
-                    }
-                }
-                if let Some(message) = graph.endpoint_problem(e) {
-                    return Err(FileError::new(
-                        name,
-                        e.line,
-                        None,
-                        FileErrorKind::Inconsistent(message),
-                    ));
-                }
-            }
+            check_edge_ends(&graph, name)?;
         } else {
             check_edge_roles(&graph, name)?;
         }
-        for &(id, line, k) in &fix_lines {
-            if graph.switches.contains_key(&id) {
-                return Err(FileError::new(
-                    name,
-                    line,
-                    Some(format!("id[{k}]")),
-                    FileErrorKind::Inconsistent(format!(
-                        "FIX names switch {id}; fixing switch variables is not supported"
-                    )),
-                ));
-            }
-            if !graph.names(id) {
-                return Err(FileError::new(
-                    name,
-                    line,
-                    Some(format!("id[{k}]")),
-                    FileErrorKind::FixUnknown { id },
-                ));
-            }
-        }
+        check_fixes(&graph, &fix_lines, name)?;
         for (tag, (line, count)) in unknown {
-            let more = if count > 1 {
-                format!(" ({count} lines, the first here)")
-            } else {
-                String::new()
-            };
-            let hint = match (format, tag.as_str()) {
-                (Format::Toro, "EQUIV") => " (TORO's edge merging is not supported)",
-                (Format::G2o, "VERTEX2" | "EDGE2" | "VERTEX3" | "EDGE3") => {
-                    " (a TORO record in a g2o file?)"
-                }
-                (Format::Toro, t) if t.starts_with("VERTEX_") || t.starts_with("EDGE_") => {
-                    " (a g2o record in a TORO file?)"
-                }
-                _ => "",
-            };
             warnings.push(
                 "unknown records",
                 name,
                 line,
-                format!("unknown record `{tag}` ignored{more}{hint}"),
+                unknown_record(format, &tag, count),
             );
         }
         Ok(Loaded {
@@ -949,6 +588,108 @@ impl<'a> Reader<'a> {
             repaired_information: repaired,
         })
     }
+}
+
+/// The error for a file without vertices, edges or switches: nothing but unknown records, or
+/// nothing at all (a file of FIX lines only is left to the FIX check).
+fn nothing_read(
+    name: &str,
+    format: Format,
+    unknown: &BTreeMap<String, (usize, usize)>,
+    no_fix: bool,
+) -> Result<(), FileError> {
+    if let Some((tag, &(line, _))) = unknown.iter().min_by_key(|(_, (line, _))| *line) {
+        return Err(FileError::new(
+            name,
+            0,
+            None,
+            FileErrorKind::NothingRecognised {
+                format: format.name(),
+                tag: tag.clone(),
+                line,
+                count: unknown.values().map(|&(_, count)| count).sum(),
+            },
+        ));
+    }
+    if no_fix {
+        return Err(FileError::new(name, 0, None, FileErrorKind::Empty));
+    }
+    Ok(())
+}
+
+/// In a file with vertices, every edge must join defined vertices of the right kinds.
+fn check_edge_ends(graph: &PoseGraph, name: &str) -> Result<(), FileError> {
+    for e in &graph.edges {
+        for (end, id) in [("from", e.from), ("to", e.to)] {
+            if !graph.vertices.contains_key(&id) {
+                return Err(FileError::new(
+                    name,
+                    e.line,
+                    Some(end.into()),
+                    FileErrorKind::UnknownVertex { id },
+                ));
+            }
+        }
+        if let Some(message) = graph.endpoint_problem(e) {
+            return Err(FileError::new(
+                name,
+                e.line,
+                None,
+                FileErrorKind::Inconsistent(message),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Every FIX id (with its line and position on it) must name a vertex, not a switch.
+fn check_fixes(
+    graph: &PoseGraph,
+    fix_lines: &[(u64, usize, usize)],
+    name: &str,
+) -> Result<(), FileError> {
+    for &(id, line, k) in fix_lines {
+        if graph.switches.contains_key(&id) {
+            return Err(FileError::new(
+                name,
+                line,
+                Some(format!("id[{k}]")),
+                FileErrorKind::Inconsistent(format!(
+                    "FIX names switch {id}; fixing switch variables is not supported"
+                )),
+            ));
+        }
+        if !graph.names(id) {
+            return Err(FileError::new(
+                name,
+                line,
+                Some(format!("id[{k}]")),
+                FileErrorKind::FixUnknown { id },
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The warning for `count` records of the unknown `tag`, with a hint when it belongs to the
+/// other format.
+fn unknown_record(format: Format, tag: &str, count: usize) -> String {
+    let more = if count > 1 {
+        format!(" ({count} lines, the first here)")
+    } else {
+        String::new()
+    };
+    let hint = match (format, tag) {
+        (Format::Toro, "EQUIV") => " (TORO's edge merging is not supported)",
+        (Format::G2o, "VERTEX2" | "EDGE2" | "VERTEX3" | "EDGE3") => {
+            " (a TORO record in a g2o file?)"
+        }
+        (Format::Toro, t) if t.starts_with("VERTEX_") || t.starts_with("EDGE_") => {
+            " (a g2o record in a TORO file?)"
+        }
+        _ => "",
+    };
+    format!("unknown record `{tag}` ignored{more}{hint}")
 }
 
 /// Gives each switch its `EDGE_SWITCH_PRIOR`, in file order: a prior of an undefined switch,
@@ -1050,36 +791,4 @@ fn check_edge_roles(graph: &PoseGraph, name: &str) -> Result<(), FileError> {
         }
     }
     Ok(())
-}
-
-/// x y z roll pitch yaw from field `start` on, with TORO's R = Rz(yaw) · Ry(pitch) · Rx(roll)
-/// (the rotation about x is applied first).
-fn pose_euler(rec: &Record<'_>, start: usize) -> Result<Se3, FileError> {
-    let [x, y, z, roll, pitch, yaw] = rec.nums(start)?;
-    let q = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
-    Ok(Se3::from_parts(
-        So3::from_unit_quaternion(q),
-        Vector3::new(x, y, z),
-    ))
-}
-
-/// TORO's 3D information is per (x, y, z, roll, pitch, yaw); g2o's rotation coordinates are
-/// the quaternion's vector part, about half the small-angle (roll, pitch, yaw). With
-/// e_toro = D e_g2o, D = diag(1, 1, 1, 2, 2, 2), the g2o information is D I D: rotation block
-/// ×4, mixed blocks ×2. Scaling by powers of two is exact, so the conversion round-trips.
-pub(crate) fn toro3_to_g2o_information(m: &mut DMatrix<f64>) {
-    for i in 0..6 {
-        for j in 0..6 {
-            let f = if i >= 3 { 2.0 } else { 1.0 } * if j >= 3 { 2.0 } else { 1.0 };
-            m[(i, j)] *= f;
-        }
-    }
-}
-
-/// The inverse of [`toro3_to_g2o_information`].
-pub(crate) fn g2o_to_toro3_information(m: &DMatrix<f64>) -> DMatrix<f64> {
-    DMatrix::from_fn(6, 6, |i, j| {
-        let f = if i >= 3 { 0.5 } else { 1.0 } * if j >= 3 { 0.5 } else { 1.0 };
-        m[(i, j)] * f
-    })
 }
