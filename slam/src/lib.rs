@@ -80,12 +80,15 @@ pub enum SlamError {
     /// Two trajectories could not be compared.
     #[error(transparent)]
     Metrics(#[from] metrics::MetricsError),
-    /// Deprecated: being replaced by the typed variants above (one per concern); a catch-all
-    /// message kept until the last users move off it.
-    #[error("{message}")]
-    Graph {
-        /// What is wrong, with the file and line where known.
-        message: String,
+    /// An option's value cannot be used.
+    #[error("{option} `{value}`: {reason}")]
+    InvalidOption {
+        /// The option, as the program names it (`--robust`).
+        option: &'static str,
+        /// The value given.
+        value: String,
+        /// Why it cannot be used, with what would be accepted.
+        reason: String,
     },
 }
 

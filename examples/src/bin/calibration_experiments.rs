@@ -155,9 +155,8 @@ fn main() {
 }
 
 fn run(args: &Args) -> Result<String, SlamError> {
-    std::fs::create_dir_all(&args.out).map_err(|e| SlamError::Graph {
-        message: format!("{}: {e}", args.out.display()),
-    })?;
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| sextant_slam::io::FileError::io(&args.out, "cannot create", e))?;
     let seeds: Vec<u64> = (0..args.seeds).collect();
     let mut md = String::from("# Self-calibration experiments (simulated differential drive)\n\n");
     let _ = writeln!(

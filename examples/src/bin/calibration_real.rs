@@ -485,9 +485,8 @@ fn run(args: &Args) -> Result<(), SlamError> {
     for n in &notes {
         let _ = writeln!(md, "- {n}");
     }
-    std::fs::create_dir_all(&args.out).map_err(|e| SlamError::Graph {
-        message: format!("{}: cannot create: {e}", args.out.display()),
-    })?;
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| sextant_slam::io::FileError::io(&args.out, "cannot create", e))?;
     write(&args.out.join("results.md"), &md)?;
     eprintln!("wrote {}", args.out.join("results.md").display());
     Ok(())

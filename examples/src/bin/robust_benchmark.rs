@@ -27,7 +27,7 @@ use sextant_slam::SlamError;
 use sextant_slam::corrupt::{CorruptOptions, OutlierInformation, OutlierMode, corrupt};
 use sextant_slam::graph::PoseGraph;
 use sextant_slam::init::Initialization;
-use sextant_slam::io::{self, Loaded, ReadOptions};
+use sextant_slam::io::{self, FileError, Loaded, ReadOptions};
 use sextant_slam::metrics::{self, Alignment};
 use sextant_slam::pipeline::{self, Job};
 use sextant_slam::plot::{LineChart, PlotData, Series, plot_lines, plot_trajectories};
@@ -111,8 +111,10 @@ fn mode(name: &str) -> Result<OutlierMode, SlamError> {
         "group" => OutlierMode::Group,
         "local-group" => OutlierMode::LocalGroup,
         other => {
-            return Err(SlamError::Graph {
-                message: format!("unknown mode `{other}`"),
+            return Err(SlamError::InvalidOption {
+                option: "--modes",
+                value: other.to_string(),
+                reason: "expected random, local, group or local-group".into(),
             });
         }
     })
@@ -120,7 +122,11 @@ fn mode(name: &str) -> Result<OutlierMode, SlamError> {
 
 fn method(name: &str) -> Result<RobustMethod, SlamError> {
     let name = if name == "l2" { "none" } else { name };
-    name.parse().map_err(|message| SlamError::Graph { message })
+    name.parse().map_err(|reason| SlamError::InvalidOption {
+        option: "--methods",
+        value: name.to_string(),
+        reason,
+    })
 }
 
 /// The pipeline's job for `m` with the optimiser `name`: from the file's guess, and
@@ -131,8 +137,10 @@ fn job(m: RobustMethod, name: &str) -> Result<Job, SlamError> {
         "lm" => OptimizerKind::LevenbergMarquardt,
         "gn" => OptimizerKind::GaussNewton,
         other => {
-            return Err(SlamError::Graph {
-                message: format!("unknown optimiser `{other}` (dogleg, lm, gn)"),
+            return Err(SlamError::InvalidOption {
+                option: "--optimizer",
+                value: other.to_string(),
+                reason: "expected dogleg, lm or gn".into(),
             });
         }
     };
@@ -186,8 +194,10 @@ fn ate(estimate: &[(u64, Se3)], reference: &[(u64, Se3)], three_d: bool) -> Resu
 }
 
 fn load(args: &Args, name: &str) -> Result<Dataset, SlamError> {
-    let (file, gt) = files(name).ok_or_else(|| SlamError::Graph {
-        message: format!("unknown dataset `{name}`"),
+    let (file, gt) = files(name).ok_or_else(|| SlamError::InvalidOption {
+        option: "--datasets",
+        value: name.to_string(),
+        reason: "expected m3500, city10000, intel, sphere2500 or parking-garage".into(),
     })?;
     let path = args.data_dir.join(file);
     let graph = io::read_graph(&path, &ReadOptions::default())?.graph;
@@ -416,14 +426,14 @@ fn main() {
 }
 
 fn run(args: &Args) -> Result<(), SlamError> {
-    std::fs::create_dir_all(&args.out).map_err(|e| SlamError::Graph {
-        message: format!("{}: {e}", args.out.display()),
-    })?;
+    std::fs::create_dir_all(&args.out).map_err(|e| FileError::io(&args.out, "cannot create", e))?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.jobs.max(1))
         .build()
-        .map_err(|e| SlamError::Graph {
-            message: e.to_string(),
+        .map_err(|e| SlamError::InvalidOption {
+            option: "--jobs",
+            value: args.jobs.to_string(),
+            reason: e.to_string(),
         })?;
     let datasets = args
         .datasets
@@ -431,9 +441,9 @@ fn run(args: &Args) -> Result<(), SlamError> {
         .map(|d| load(args, d))
         .collect::<Result<Vec<_>, _>>()?;
     let csv_path = args.out.join("runs.csv");
-    let csv = Mutex::new(File::create(&csv_path).map_err(|e| SlamError::Graph {
-        message: format!("{}: {e}", csv_path.display()),
-    })?);
+    let csv = Mutex::new(
+        File::create(&csv_path).map_err(|e| FileError::io(&csv_path, "cannot create", e))?,
+    );
     if let Ok(mut f) = csv.lock() {
         let _ = writeln!(
             f,

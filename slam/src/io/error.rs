@@ -36,7 +36,9 @@ impl FileError {
         Self::new(&path.display().to_string(), 0, None, kind)
     }
 
-    pub(crate) fn io(path: &Path, op: &'static str, source: std::io::Error) -> Self {
+    /// The operation `op` ("cannot read", "cannot create", ...) on `path` failed with
+    /// `source`.
+    pub fn io(path: &Path, op: &'static str, source: std::io::Error) -> Self {
         Self::whole(path, FileErrorKind::Io { op, source })
     }
 }
