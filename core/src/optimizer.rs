@@ -763,22 +763,12 @@ impl LevenbergMarquardt {
 
     fn iterate(settings: Damping, run: &mut Run<'_>) -> Result<Termination, Error> {
         let n = run.structure.h.n;
-        let diag_of = |run: &Run<'_>| -> Vec<f64> {
-            let h = &run.structure.h;
-            h.diag
-                .iter()
-                .map(|&p| h.values[p].clamp(1e-6, 1e32))
-                .collect()
-        };
         let mut scale = if settings.marquardt {
             diag_of(run)
         } else {
             vec![scale_max(&diag_of(run)); n]
         };
-        let mut lambda = settings.initial;
-        // Set once λ = 0 met a singular or indefinite H: from then on λ stays positive.
-        let mut floor = 0.0;
-        let mut nu = 2.0;
+        let mut schedule = Schedule::new(&settings);
         let mut damping = vec![0.0; n];
         // The costs before the last accepted steps, for the non-monotone test.
         let mut recent: Vec<f64> = Vec::with_capacity(Self::NONMONOTONE_WINDOW);
@@ -787,6 +777,7 @@ impl LevenbergMarquardt {
             if gradient_norm <= run.options.gradient_tolerance {
                 return Ok(Termination::GradientTolerance);
             }
+            let lambda = schedule.lambda;
             for (d, s) in damping.iter_mut().zip(&scale) {
                 *d = lambda * s;
             }
@@ -813,7 +804,7 @@ impl LevenbergMarquardt {
                 }
                 Err(LinearSolverError::NotPositiveDefinite { .. }) => {
                     if lambda == 0.0 {
-                        floor = settings.fallback;
+                        schedule.floor = settings.fallback;
                     }
                     None
                 }
@@ -834,12 +825,7 @@ impl LevenbergMarquardt {
                     }
                     recent.push(old);
                     let new = run.accept_evaluated(e).cost;
-                    lambda *= (1.0 / 10.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3));
-                    if lambda < settings.collapse {
-                        lambda = 0.0;
-                    }
-                    lambda = lambda.max(floor);
-                    nu = 2.0;
+                    schedule.accepted(rho, &settings);
                     if settings.marquardt {
                         scale = diag_of(run);
                     }
@@ -850,13 +836,7 @@ impl LevenbergMarquardt {
                 }
                 other => {
                     record.cost_change = other.map_or(0.0, |(e, _)| e.cost - old);
-                    lambda = if lambda == 0.0 {
-                        settings.fallback
-                    } else {
-                        lambda * nu
-                    };
-                    nu *= 2.0;
-                    if lambda > Self::MAX_LAMBDA {
+                    if schedule.rejected(&settings) > Self::MAX_LAMBDA {
                         stop = Some(Termination::NoProgress);
                     }
                 }
@@ -867,6 +847,57 @@ impl LevenbergMarquardt {
             }
         }
         Ok(Termination::MaxIterations)
+    }
+}
+
+/// The damping diagonal's scale: H's diagonal, clamped away from 0 and ∞.
+fn diag_of(run: &Run<'_>) -> Vec<f64> {
+    let h = &run.structure.h;
+    h.diag
+        .iter()
+        .map(|&p| h.values[p].clamp(1e-6, 1e32))
+        .collect()
+}
+
+/// Levenberg-Marquardt's λ over a run: after an accepted step with gain ratio ρ, λ is
+/// multiplied by max(1/10, 1 − (2ρ − 1)³), and after a rejected one by ν, which doubles with
+/// every rejection in a row (Madsen, Nielsen & Tingleff 2004, "Methods for non-linear least
+/// squares problems", eq. 3.16, with a smallest factor of 1/10 instead of 1/3); λ drops to 0
+/// (Gauss-Newton) below the collapse threshold unless a singular H set a floor.
+struct Schedule {
+    lambda: f64,
+    /// Set once λ = 0 met a singular or indefinite H: from then on λ stays positive.
+    floor: f64,
+    nu: f64,
+}
+
+impl Schedule {
+    fn new(settings: &Damping) -> Self {
+        Self {
+            lambda: settings.initial,
+            floor: 0.0,
+            nu: 2.0,
+        }
+    }
+
+    fn accepted(&mut self, rho: f64, settings: &Damping) {
+        self.lambda *= (1.0 / 10.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3));
+        if self.lambda < settings.collapse {
+            self.lambda = 0.0;
+        }
+        self.lambda = self.lambda.max(self.floor);
+        self.nu = 2.0;
+    }
+
+    /// Grows λ after a rejected step and returns it.
+    fn rejected(&mut self, settings: &Damping) -> f64 {
+        self.lambda = if self.lambda == 0.0 {
+            settings.fallback
+        } else {
+            self.lambda * self.nu
+        };
+        self.nu *= 2.0;
+        self.lambda
     }
 }
 
