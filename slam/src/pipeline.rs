@@ -223,7 +223,7 @@ pub fn solve(
     )?;
     let summaries = &solved.summaries;
     let summary = Summary::merge(summaries, solved.winner).ok_or(SlamError::NotSolved)?;
-    let rejected = solved.problem.rejected(graph)?;
+    let rejected = solved.problem.rejected()?;
     let problem = &solved.problem.built.problem;
     let result = solution(problem, &start.values)?;
     let solve_seconds = t.elapsed().as_secs_f64();

@@ -184,9 +184,8 @@ impl RobustProblem {
     }
 
     /// The scale of each robust edge at the current values (see the [module docs](self)), as
-    /// (edge index, scale). The graph is not needed any more; it stays in the signature for
-    /// the callers that pass it.
-    pub fn scales(&self, _graph: &PoseGraph) -> Result<Vec<(usize, f64)>, SlamError> {
+    /// (edge index, scale).
+    pub fn scales(&self) -> Result<Vec<(usize, f64)>, SlamError> {
         let problem = &self.built.problem;
         self.robust
             .iter()
@@ -196,9 +195,9 @@ impl RobustProblem {
     }
 
     /// The edges rejected: scale below 0.5, in edge order.
-    pub fn rejected(&self, graph: &PoseGraph) -> Result<Vec<usize>, SlamError> {
+    pub fn rejected(&self) -> Result<Vec<usize>, SlamError> {
         Ok(self
-            .scales(graph)?
+            .scales()?
             .into_iter()
             .filter(|(_, s)| *s < sextant_robust::REJECTED_BELOW)
             .map(|(i, _)| i)
@@ -390,7 +389,7 @@ fn solve_from_start(
 ) -> Result<Solved, SlamError> {
     let mut first = build(graph, initial, convention, path, method, selection)?;
     let mut summaries = first.optimize(&mut *optimize)?;
-    let rejected = first.rejected(graph)?.len() as f64;
+    let rejected = first.rejected()?.len() as f64;
     let stuck = rejected > STUCK_SHARE * first.robust.len() as f64;
     if !(stuck && start_sensitive(method)) {
         let winner = summaries.len().saturating_sub(1);

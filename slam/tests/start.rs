@@ -138,7 +138,7 @@ fn auto_keeps_the_least_squares_optimum_of_a_clean_graph_and_drops_outliers() {
     let result = solution(&clean.problem.built.problem, &start).unwrap();
     let off = ate(&result, &optimum);
     assert!(off < 0.05, "auto moved a clean graph by {off} m");
-    let dropped = clean.problem.rejected(&graph).unwrap().len();
+    let dropped = clean.problem.rejected().unwrap().len();
     let loops = graph.loop_closures().count();
     assert!(
         dropped * 50 <= loops,
@@ -157,7 +157,7 @@ fn auto_keeps_the_least_squares_optimum_of_a_clean_graph_and_drops_outliers() {
     let result = solution(&spoiled.problem.built.problem, &start).unwrap();
     let off = ate(&result, &optimum);
     assert!(off < 0.05, "{off} m off with 30 outliers");
-    let rejected = spoiled.problem.rejected(&graph).unwrap();
+    let rejected = spoiled.problem.rejected().unwrap();
     let false_negatives = rejected.iter().filter(|&&i| i < edges).count();
     assert!(
         false_negatives * 50 <= loops,
