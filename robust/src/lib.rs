@@ -50,7 +50,7 @@ pub use attach::{
     add_switch, add_whitened, attach,
 };
 pub use error::RobustError;
-pub use method::{ROBUST_SYNTAX, RobustMethod};
+pub use method::{MethodError, ROBUST_SYNTAX, RobustMethod};
 
 pub use covariance::{ClosedFormDce, Dce, FullDce, covariance_variable, full_covariance_variable};
 pub use gnc::{Gnc, GncLoss, GncOptions, GncSummary, chi2_quantile_99};

@@ -56,23 +56,66 @@ pub enum RobustMethod {
 pub const ROBUST_SYNTAX: &str = "none|auto|huber:K|cauchy:K|gm:K|tukey:K|dcs:PHI|sc[:SIGMA]|sc-sigmoid|\
                                  dce|cdce|maxmix:W[:S]|gnc-tls[:C]|gnc-gm[:C]";
 
+/// Why a text is not a robust method ([`RobustMethod`]'s `FromStr`).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum MethodError {
+    /// The name is none of [`ROBUST_SYNTAX`].
+    #[error("unknown robust method `{text}` ({ROBUST_SYNTAX})")]
+    Unknown {
+        /// The text given.
+        text: String,
+    },
+    /// A parameter is not a finite positive number.
+    #[error("robust method `{text}`: parameter `{parameter}` is not a positive number")]
+    NotPositive {
+        /// The text given.
+        text: String,
+        /// The parameter.
+        parameter: String,
+    },
+    /// The method needs a parameter and has none.
+    #[error("robust method `{text}` needs a parameter ({ROBUST_SYNTAX})")]
+    MissingParameter {
+        /// The text given.
+        text: String,
+    },
+    /// More parameters than the method takes.
+    #[error("robust method `{text}`: too many parameters ({ROBUST_SYNTAX})")]
+    TooManyParameters {
+        /// The text given.
+        text: String,
+    },
+    /// A max-mixture's null-hypothesis weight is not below 1.
+    #[error("robust method `{text}`: the weight must be below 1")]
+    WeightNotBelowOne {
+        /// The text given.
+        text: String,
+    },
+    /// A max-mixture's information scale is above 1.
+    #[error("robust method `{text}`: the scale must be at most 1")]
+    ScaleAboveOne {
+        /// The text given.
+        text: String,
+    },
+}
+
 impl FromStr for RobustMethod {
-    type Err = String;
-    fn from_str(text: &str) -> Result<Self, String> {
+    type Err = MethodError;
+    fn from_str(text: &str) -> Result<Self, MethodError> {
         let mut parts = text.split(':');
         let name = parts.next().unwrap_or_default();
         let args: Vec<&str> = parts.collect();
-        let number = |i: usize, default: Option<f64>| -> Result<f64, String> {
+        let owned = || text.to_string();
+        let number = |i: usize, default: Option<f64>| -> Result<f64, MethodError> {
             match args.get(i) {
                 Some(a) => match a.parse::<f64>() {
                     Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-                    _ => Err(format!(
-                        "robust method `{text}`: parameter `{a}` is not a positive number"
-                    )),
+                    _ => Err(MethodError::NotPositive {
+                        text: owned(),
+                        parameter: a.to_string(),
+                    }),
                 },
-                None => default.ok_or_else(|| {
-                    format!("robust method `{text}` needs a parameter ({ROBUST_SYNTAX})")
-                }),
+                None => default.ok_or_else(|| MethodError::MissingParameter { text: owned() }),
             }
         };
         let max_args = match name {
@@ -81,9 +124,7 @@ impl FromStr for RobustMethod {
             _ => 1,
         };
         if args.len() > max_args {
-            return Err(format!(
-                "robust method `{text}`: too many parameters ({ROBUST_SYNTAX})"
-            ));
+            return Err(MethodError::TooManyParameters { text: owned() });
         }
         Ok(match name {
             "none" => Self::None,
@@ -100,21 +141,17 @@ impl FromStr for RobustMethod {
             "maxmix" => {
                 let weight = number(0, None)?;
                 if weight >= 1.0 {
-                    return Err(format!(
-                        "robust method `{text}`: the weight must be below 1"
-                    ));
+                    return Err(MethodError::WeightNotBelowOne { text: owned() });
                 }
                 let scale = number(1, Some(1e-8))?;
                 if scale > 1.0 {
-                    return Err(format!(
-                        "robust method `{text}`: the scale must be at most 1"
-                    ));
+                    return Err(MethodError::ScaleAboveOne { text: owned() });
                 }
                 Self::MaxMixture { weight, scale }
             }
             "gnc-tls" => Self::GncTls(args.first().map(|_| number(0, None)).transpose()?),
             "gnc-gm" => Self::GncGm(args.first().map(|_| number(0, None)).transpose()?),
-            _ => return Err(format!("unknown robust method `{text}` ({ROBUST_SYNTAX})")),
+            _ => return Err(MethodError::Unknown { text: owned() }),
         })
     }
 }
@@ -222,11 +259,63 @@ mod tests {
             "dcs".parse::<RobustMethod>().unwrap(),
             RobustMethod::Dcs(1.0)
         );
-        for bad in [
-            "huber", "huber:-1", "huber:x", "maxmix:2", "dce:3", "magic", "gm:1:2",
+        let text = |t: &str| t.to_string();
+        for (bad, why) in [
+            (
+                "huber",
+                MethodError::MissingParameter {
+                    text: text("huber"),
+                },
+            ),
+            (
+                "huber:-1",
+                MethodError::NotPositive {
+                    text: text("huber:-1"),
+                    parameter: text("-1"),
+                },
+            ),
+            (
+                "huber:x",
+                MethodError::NotPositive {
+                    text: text("huber:x"),
+                    parameter: text("x"),
+                },
+            ),
+            (
+                "maxmix:2",
+                MethodError::WeightNotBelowOne {
+                    text: text("maxmix:2"),
+                },
+            ),
+            (
+                "maxmix:0.1:2",
+                MethodError::ScaleAboveOne {
+                    text: text("maxmix:0.1:2"),
+                },
+            ),
+            (
+                "dce:3",
+                MethodError::TooManyParameters {
+                    text: text("dce:3"),
+                },
+            ),
+            (
+                "gm:1:2",
+                MethodError::TooManyParameters {
+                    text: text("gm:1:2"),
+                },
+            ),
+            (
+                "magic",
+                MethodError::Unknown {
+                    text: text("magic"),
+                },
+            ),
         ] {
-            assert!(bad.parse::<RobustMethod>().is_err(), "{bad}");
+            assert_eq!(bad.parse::<RobustMethod>(), Err(why), "{bad}");
         }
+        let e = "huber".parse::<RobustMethod>().unwrap_err();
+        assert!(e.to_string().contains("needs a parameter"), "{e}");
     }
 
     #[test]

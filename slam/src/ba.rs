@@ -128,7 +128,7 @@ impl BaLoss {
     /// # Errors
     /// A message naming what is wrong.
     pub fn parse(text: &str) -> Result<Self, String> {
-        match text.parse::<RobustMethod>()? {
+        match text.parse::<RobustMethod>().map_err(|e| e.to_string())? {
             RobustMethod::None => Ok(Self::None),
             RobustMethod::Huber(k) => Ok(Self::Huber(k)),
             RobustMethod::Cauchy(k) => Ok(Self::Cauchy(k)),

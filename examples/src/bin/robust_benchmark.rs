@@ -23,6 +23,7 @@ use clap::Parser;
 use rayon::prelude::*;
 use sextant_core::{OptimizerKind, OptimizerSpec, Options};
 use sextant_manifolds::Se3;
+use sextant_robust::MethodError;
 use sextant_slam::SlamError;
 use sextant_slam::corrupt::{CorruptOptions, OutlierInformation, OutlierMode, corrupt};
 use sextant_slam::graph::PoseGraph;
@@ -122,11 +123,12 @@ fn mode(name: &str) -> Result<OutlierMode, SlamError> {
 
 fn method(name: &str) -> Result<RobustMethod, SlamError> {
     let name = if name == "l2" { "none" } else { name };
-    name.parse().map_err(|reason| SlamError::InvalidOption {
-        option: "--methods",
-        value: name.to_string(),
-        reason,
-    })
+    name.parse()
+        .map_err(|e: MethodError| SlamError::InvalidOption {
+            option: "--methods",
+            value: name.to_string(),
+            reason: e.to_string(),
+        })
 }
 
 /// The pipeline's job for `m` with the optimiser `name`: from the file's guess, and
