@@ -297,18 +297,24 @@ impl Problem {
     /// any kernel: what robust methods that reweight between solves (graduated
     /// non-convexity, outlier reports) look at.
     pub fn squared_norms(&self) -> Result<Vec<(FactorId, f64)>, Error> {
-        let mut out = Vec::with_capacity(self.num_factors());
-        let mut r = Vec::new();
-        for (i, entry) in self.factors.iter().enumerate() {
-            let Some(entry) = entry else { continue };
-            let vars = crate::numeric::gather(entry.factor.keys(), &self.values)?;
-            r.clear();
-            r.resize(entry.factor.residual_dim(), 0.0);
-            entry.factor.evaluate(&vars, &mut r, None)?;
-            entry.noise.whiten(&mut r);
-            out.push((FactorId(i), r.iter().map(|v| v * v).sum()));
-        }
-        Ok(out)
+        self.factor_ids()
+            .map(|id| Ok((id, self.squared_norm(id)?)))
+            .collect()
+    }
+
+    /// The whitened squared norm ‖Rᵢ rᵢ‖² of factor `id` at the current values (see
+    /// [`squared_norms`](Problem::squared_norms)).
+    ///
+    /// # Errors
+    /// [`Error::MissingFactor`] for an id that is not a factor; a variable missing or of the
+    /// wrong type.
+    pub fn squared_norm(&self, id: FactorId) -> Result<f64, Error> {
+        let entry = self.entry(id).ok_or(Error::MissingFactor(id.0))?;
+        let vars = crate::numeric::gather(entry.factor.keys(), &self.values)?;
+        let mut r = vec![0.0; entry.factor.residual_dim()];
+        entry.factor.evaluate(&vars, &mut r, None)?;
+        entry.noise.whiten(&mut r);
+        Ok(r.iter().map(|v| v * v).sum())
     }
 
     /// Each factor's kernel weight ρ′(sᵢ) at the current values, sᵢ = ‖Rᵢ rᵢ‖² (see

@@ -317,24 +317,19 @@ impl Attached {
         let factor = problem
             .factor(self.id)
             .ok_or(RobustError::MissingFactor(self.id))?;
-        let values = problem.values();
-        let vars = factor
-            .keys()
-            .iter()
-            .map(|key| values.get_dyn(*key))
-            .collect::<Result<Vec<&dyn Variable>, _>>()?;
         Ok(match &self.verdict {
-            Verdict::Kernel(kernel) => {
-                let noise = problem
-                    .noise(self.id)
-                    .ok_or(RobustError::MissingFactor(self.id))?;
-                let mut r = vec![0.0; factor.residual_dim()];
-                factor.evaluate(&vars, &mut r, None)?;
-                noise.whiten(&mut r);
-                let s: f64 = r.iter().map(|v| v * v).sum();
-                kernel.evaluate(s)[1].max(0.0).sqrt()
+            Verdict::Kernel(kernel) => kernel.evaluate(problem.squared_norm(self.id)?)[1]
+                .max(0.0)
+                .sqrt(),
+            Verdict::Wrapper => {
+                let values = problem.values();
+                let vars = factor
+                    .keys()
+                    .iter()
+                    .map(|key| values.get_dyn(*key))
+                    .collect::<Result<Vec<&dyn Variable>, _>>()?;
+                factor.residual_scale(&vars)?.unwrap_or(1.0)
             }
-            Verdict::Wrapper => factor.residual_scale(&vars)?.unwrap_or(1.0),
             Verdict::Gnc(weight) => weight.get().sqrt(),
         })
     }

@@ -383,17 +383,10 @@ fn normalised(
     robust: &[FactorId],
     thresholds: &[f64],
 ) -> Result<Vec<f64>, Error> {
-    let norms: std::collections::HashMap<FactorId, f64> =
-        problem.squared_norms()?.into_iter().collect();
     robust
         .iter()
         .zip(thresholds)
-        .map(|(id, t)| {
-            norms
-                .get(id)
-                .map(|s| s / t)
-                .ok_or(Error::MissingFactor(id.0))
-        })
+        .map(|(&id, t)| Ok(problem.squared_norm(id)? / t))
         .collect()
 }
 

@@ -148,29 +148,24 @@ pub fn start(graph: &PoseGraph, job: &Job) -> Result<Start, SlamError> {
     let t = Instant::now();
     let robust_graph =
         job.robust != RobustMethod::None || graph.edges.iter().any(|e| e.robust.is_some());
-    let (values, init, note) = match job.init {
+    let (values, how, note) = match job.init {
         Initialization::Auto if robust_graph => (
             initial_values(graph, Initialization::File)?,
-            "file",
+            Initialization::File,
             "init auto: the file's guess (robust edges: no chordal relaxation)".to_string(),
         ),
         Initialization::Auto => {
             let chosen = init::auto(graph, job.convention)?;
             let note = describe_choice(&chosen);
-            let name = match chosen.how {
-                Initialization::Chordal => "chordal",
-                _ => "file",
-            };
-            (chosen.values, name, note)
+            (chosen.values, chosen.how, note)
         }
-        how @ (Initialization::File | Initialization::Odometry | Initialization::Chordal) => {
-            let name = match how {
-                Initialization::File => "file",
-                Initialization::Odometry => "odometry",
-                _ => "chordal",
-            };
-            (initial_values(graph, how)?, name, String::new())
-        }
+        how => (initial_values(graph, how)?, how, String::new()),
+    };
+    let init = match how {
+        Initialization::Odometry => "odometry",
+        Initialization::Chordal => "chordal",
+        // `auto` resolves to the file's guess or the chordal relaxation
+        Initialization::File | Initialization::Auto => "file",
     };
     Ok(Start {
         values,
