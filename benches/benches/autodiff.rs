@@ -15,8 +15,7 @@
 //! | `range_bearing_2d` | `LandmarkRangeBearing` | its Jacobian by hand, below |
 //! | `wheel_odometry` | `WheelOdometry` | its Jacobian by hand, below |
 //! | `gyroscope` | `Gyroscope` | its Jacobian by hand, below |
-//!
-//! The BAL (Snavely) reprojection row joins when `sextant_factors::camera` lands.
+//! | `snavely` | `Snavely` (BAL's reprojection) | `SnavelyFactor` |
 //!
 //! For instruction counts, `SEXTANT_AUTODIFF_COUNT=row:side:n` runs one side of one row n
 //! times and nothing else (see `count_only`).
@@ -26,9 +25,9 @@ use std::time::Duration;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::{Matrix2x3, Matrix3, SMatrix, SVector, Vector1, Vector2, Vector3, Vector6};
 use sextant_benches::timing::{max_difference, paired_timing};
-use sextant_core::symbols::{C, X};
+use sextant_core::symbols::{C, L, X};
 use sextant_core::{AutoDiff, Factor, Residual, Variable};
-use sextant_factors::{Between, G2oChart, LogChart};
+use sextant_factors::{Between, G2oChart, LogChart, Snavely, SnavelyFactor};
 use sextant_manifolds::{LieGroup, Manifold, Real, Se2, Se3, So3};
 use sextant_slam::calib::sensors::{Gyroscope, LandmarkRangeBearing, WheelOdometry, wheel_twist};
 
@@ -342,6 +341,15 @@ fn evaluations(c: &mut Criterion) {
         &an,
         &[&a, &b, &bias, &scale],
     );
+
+    // A BAL camera (angle-axis, translation, focal length, k1, k2) and a point in front of it
+    // (BAL cameras look down their −z axis).
+    let camera = SVector::<f64, 9>::from([0.1, -0.2, 0.05, 0.3, -0.1, -2.0, 500.0, -1e-7, 1e-13]);
+    let point = Vector3::new(0.4, -0.3, -3.0);
+    let observed = Vector2::new(60.0, -40.0);
+    let ad = AutoDiff::new([C(0), L(0)], Snavely::new(observed));
+    let an = SnavelyFactor::new(C(0), L(0), observed);
+    compare(c, &mut rows, "snavely", &ad, &an, &[&camera, &point]);
 
     println!("\n| row | autodiff [ns] | analytic [ns] | autodiff / analytic | max abs diff |");
     println!("|---|---:|---:|---:|---:|");

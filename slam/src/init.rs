@@ -4,7 +4,7 @@
 use sextant_core::Optimizer as _;
 use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
 
-use nalgebra::{DMatrix, Matrix3, SMatrix, SVector, Vector2, Vector3};
+use nalgebra::{DMatrix, Matrix3, SVector, Vector2, Vector3};
 use sextant_core::{AutoDiff, GaussNewton, Key, NoiseModel, Options, Problem, Residual};
 use sextant_manifolds::{LieGroup, Real, Se2, Se3, So2, So3, lit};
 
@@ -197,18 +197,19 @@ pub fn from_file(graph: &PoseGraph) -> Result<BTreeMap<u64, Vertex>, SlamError> 
     spanning_tree(graph)
 }
 
-/// vec(R_j) − vec(R_i Z) over 3×3 matrices relaxed to R⁹ (column-major).
-struct ChordalRotation3 {
-    z: Matrix3<f64>,
+/// r_j − Zᵀ r_i for one row r of the 3×3 matrices relaxed from SO(3): R_j = R_i Z holds row
+/// by row (e_kᵀ R_j = e_kᵀ R_i Z), so the relaxation of Martinec & Pajdla 2007 (Carlone et
+/// al. 2015, "Initialization techniques for 3D SLAM", eq. 12) splits into three problems
+/// over R³ with one and the same normal matrix, instead of one over R⁹ whose 9 × 9 blocks
+/// cost (9/3)³ = 27 times the flops to factorise.
+struct ChordalRotationRow {
+    z_transpose: Matrix3<f64>,
 }
 
-impl Residual<18, 9> for ChordalRotation3 {
-    type Vars = (SVector<f64, 9>, SVector<f64, 9>);
-    fn residual<T: Real>(&self, (ri, rj): (SVector<T, 9>, SVector<T, 9>)) -> SVector<T, 9> {
-        let a = SMatrix::<T, 3, 3>::from_column_slice(ri.as_slice());
-        let b = SMatrix::<T, 3, 3>::from_column_slice(rj.as_slice());
-        let d = b - a * self.z.map(lit::<T>);
-        SVector::from_column_slice(d.as_slice())
+impl Residual<6, 3> for ChordalRotationRow {
+    type Vars = (Vector3<f64>, Vector3<f64>);
+    fn residual<T: Real>(&self, (ri, rj): (Vector3<T>, Vector3<T>)) -> SVector<T, 3> {
+        rj - self.z_transpose.map(lit::<T>) * ri
     }
 }
 
@@ -244,10 +245,11 @@ impl Residual<4, 2> for Translation<2> {
     }
 }
 
-/// Solves a linear least-squares problem: Gauss-Newton converges in one step.
+/// Solves a linear least-squares problem: Gauss-Newton converges in one step, so one
+/// iteration (one factorisation) is all it takes; a second would only confirm it.
 fn solve_linear(problem: &mut Problem) -> Result<(), SlamError> {
     let options = Options {
-        max_iterations: 3,
+        max_iterations: 1,
         ..Options::default()
     };
     GaussNewton::new(options).optimize(problem)?;
@@ -339,12 +341,23 @@ impl Chordal<'_> {
             .filter(|e| is_pose_edge(&e.measurement))
     }
 
-    /// Step 1: the rotations as unconstrained matrices (9 numbers, or cos and sin) fitted to
-    /// the measured relative rotations, then projected onto SO(3) / SO(2).
+    /// Step 1: the rotations as unconstrained matrices (three rows of 3 numbers, or cos and
+    /// sin) fitted to the measured relative rotations, then projected onto SO(3) / SO(2).
     fn rotations(&self) -> Result<Rotations, SlamError> {
         let mut rot = Problem::new();
+        let root_rows = match self.root_pose {
+            Pose::Three(x) => x.rotation().matrix(),
+            Pose::Two(_) => Matrix3::identity(),
+        };
         for &id in &self.ids {
-            self.add_rotation_variable(&mut rot, id);
+            let key = rotation_key(id);
+            match self.root_pose {
+                Pose::Three(_) => rot.add_variable(key, Vector3::<f64>::zeros()),
+                Pose::Two(x) if id == self.root => {
+                    rot.add_variable(key, Vector2::new(x.rotation().cos(), x.rotation().sin()))
+                }
+                Pose::Two(_) => rot.add_variable(key, Vector2::new(1.0, 0.0)),
+            }
         }
         for e in self.pose_edges() {
             let w = rotation_weight(&e.information, self.three_d).sqrt();
@@ -353,11 +366,11 @@ impl Chordal<'_> {
                 Measurement::Se3(z) => rot.add_factor(
                     AutoDiff::new(
                         [i, j],
-                        ChordalRotation3 {
-                            z: z.rotation().matrix(),
+                        ChordalRotationRow {
+                            z_transpose: z.rotation().matrix().transpose(),
                         },
                     ),
-                    NoiseModel::isotropic(9, 1.0 / w)?,
+                    NoiseModel::isotropic(3, 1.0 / w)?,
                 ),
                 Measurement::Se2(z) => rot.add_factor(
                     AutoDiff::new(
@@ -373,42 +386,35 @@ impl Chordal<'_> {
             id?;
         }
         rot.set_constant(rotation_key(self.root), true)?;
-        solve_linear(&mut rot)?;
         let mut out = Rotations {
             two: BTreeMap::new(),
             three: BTreeMap::new(),
         };
-        for &id in &self.ids {
-            if self.three_d {
-                let v = rot.values().get::<SVector<f64, 9>>(rotation_key(id))?;
-                let m = Matrix3::from_column_slice(v.as_slice());
-                out.three.insert(id, project_so3(&m));
-            } else {
+        if !self.three_d {
+            solve_linear(&mut rot)?;
+            for &id in &self.ids {
                 let v = rot.values().get::<Vector2<f64>>(rotation_key(id))?;
                 let r = So2::try_from_cos_sin(v.x, v.y).unwrap_or_else(So2::identity);
                 out.two.insert(id, r);
             }
+            return Ok(out);
+        }
+        let mut rows: BTreeMap<u64, Matrix3<f64>> = BTreeMap::new();
+        for k in 0..3 {
+            *rot.values_mut()
+                .get_mut::<Vector3<f64>>(rotation_key(self.root))? = root_rows.row(k).transpose();
+            solve_linear(&mut rot)?;
+            for &id in &self.ids {
+                let r = rot.values().get::<Vector3<f64>>(rotation_key(id))?;
+                rows.entry(id)
+                    .or_insert_with(Matrix3::zeros)
+                    .set_row(k, &r.transpose());
+            }
+        }
+        for (id, m) in rows {
+            out.three.insert(id, project_so3(&m));
         }
         Ok(out)
-    }
-
-    /// The relaxed rotation of `id`, starting at the root's own or the identity.
-    fn add_rotation_variable(&self, rot: &mut Problem, id: u64) {
-        let key = rotation_key(id);
-        match self.root_pose {
-            Pose::Three(x) if id == self.root => rot.add_variable(
-                key,
-                SVector::<f64, 9>::from_column_slice(x.rotation().matrix().as_slice()),
-            ),
-            Pose::Three(_) => rot.add_variable(
-                key,
-                SVector::<f64, 9>::from_column_slice(Matrix3::<f64>::identity().as_slice()),
-            ),
-            Pose::Two(x) if id == self.root => {
-                rot.add_variable(key, Vector2::new(x.rotation().cos(), x.rotation().sin()))
-            }
-            Pose::Two(_) => rot.add_variable(key, Vector2::new(1.0, 0.0)),
-        }
     }
 
     /// Step 2: the translations, a linear least-squares problem once the rotations are fixed.

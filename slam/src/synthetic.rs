@@ -1,10 +1,10 @@
 //! Simulated pose graphs with ground truth, for demos and tests.
 
-use nalgebra::{DMatrix, Vector3};
+use nalgebra::{DMatrix, Vector3, Vector6};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
-use sextant_manifolds::{LieGroup, Manifold, Se2};
+use sextant_manifolds::{LieGroup, Manifold, Se2, Se3, So3};
 
 use crate::graph::{Edge, Measurement, PoseGraph, Vertex};
 
@@ -233,6 +233,167 @@ pub fn car_route(options: &CarOptions) -> (PoseGraph, Vec<Se2>) {
     (graph, truth)
 }
 
+/// Size and noise of a simulated grid world ([`grid`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GridOptions {
+    /// Number of poses.
+    pub poses: usize,
+    /// Layers of SE(3) poses stacked 1 m apart instead of one layer of SE(2) poses.
+    pub three_d: bool,
+    /// The number of layers in 3D (the floors of a building, the altitudes of a survey).
+    /// A fixed number keeps the graph's separators, and so the cost of a sparse
+    /// factorisation, growing as in 2D; a cube (layers = side) makes them grow as N^(2/3).
+    pub layers: usize,
+    /// σ of each relative translation coordinate [m].
+    pub sigma_translation: f64,
+    /// σ of each relative rotation coordinate [rad].
+    pub sigma_rotation: f64,
+    /// Seed of the random numbers.
+    pub seed: u64,
+}
+
+impl Default for GridOptions {
+    fn default() -> Self {
+        Self {
+            poses: 10_000,
+            three_d: false,
+            layers: 4,
+            sigma_translation: 0.05,
+            sigma_rotation: 0.01,
+            seed: 1,
+        }
+    }
+}
+
+/// A robot sweeping a square lattice of side ⌈√(N/L)⌉ m row by row, back and forth, layer
+/// after layer (L = 1 in 2D, [`GridOptions::layers`] in 3D): the synthetic grids of the pose-graph literature (the
+/// sphere/cube benchmarks of Kümmerle et al. 2011, "g2o", and Grisetti et al. 2007), sized
+/// at will for scale benchmarks. Each pose has an odometry edge to its predecessor and a loop
+/// closure to each lattice neighbour it has already visited in the next row either way
+/// (and, in 3D, one layer down), so a graph has about 2N (3D: 3N) edges and a sparsity that grows linearly.
+///
+/// Every measurement is the true relative pose z ⊕ n, n ~ N(0, diag(σ_t², σ_t², σ_r²)) in
+/// 2D and N(0, diag(σ_t² I₃, σ_r² I₃)) in 3D. The information is written in g2o's
+/// convention: in 3D its rotation block is 4/σ_r², because g2o's error is the quaternion's
+/// vector part, θ/2 to first order. The vertices are the odometry chained from the origin
+/// (the drifted guess a front end hands over); returns the graph and the true poses.
+pub fn grid(options: &GridOptions) -> (PoseGraph, Vec<Vertex>) {
+    let n = options.poses;
+    let layers = if options.three_d {
+        options.layers.max(1)
+    } else {
+        1
+    };
+    let mut side = (((n / layers) as f64).sqrt().round() as usize).max(1);
+    while side * side * layers < n {
+        side += 1;
+    }
+    let sites: Vec<[usize; 3]> = (0..n).map(|k| grid_site(k, side)).collect();
+    let truth: Vec<Vertex> = sites
+        .iter()
+        .map(|&[x, y, z]| {
+            let yaw = if y % 2 == 0 { 0.0 } else { std::f64::consts::PI };
+            if options.three_d {
+                let t = Vector3::new(x as f64, y as f64, z as f64);
+                Vertex::Se3(Se3::from_parts(So3::exp(&Vector3::new(0.0, 0.0, yaw)), t))
+            } else {
+                Vertex::Se2(Se2::new(x as f64, y as f64, yaw))
+            }
+        })
+        .collect();
+    let mut index = vec![usize::MAX; side * side * layers];
+    for (k, &[x, y, z]) in sites.iter().enumerate() {
+        index[x + side * (y + side * z)] = k;
+    }
+    let mut rng = StdRng::seed_from_u64(options.seed);
+    let (st, sr) = (options.sigma_translation.abs(), options.sigma_rotation.abs());
+    let normal = |s: f64| Normal::new(0.0, s).unwrap_or_else(|_| unreachable!("σ ≥ 0"));
+    let (nt, nr) = (normal(st), normal(sr));
+    let (it, ir) = (1.0 / (st * st).max(1e-12), 1.0 / (sr * sr).max(1e-12));
+    let information = if options.three_d {
+        DMatrix::from_diagonal(&nalgebra::DVector::from_row_slice(&[
+            it,
+            it,
+            it,
+            4.0 * ir,
+            4.0 * ir,
+            4.0 * ir,
+        ]))
+    } else {
+        DMatrix::from_diagonal(&nalgebra::DVector::from_row_slice(&[it, it, ir]))
+    };
+    let mut graph = PoseGraph::new();
+    let mut chained = Vec::with_capacity(n);
+    chained.push(truth[0].clone());
+    let mut measure = |i: usize, j: usize| {
+        let measurement = match (&truth[i], &truth[j]) {
+            (Vertex::Se3(a), Vertex::Se3(b)) => {
+                let noise = Vector6::from_fn(|k, _| {
+                    if k < 3 {
+                        nt.sample(&mut rng)
+                    } else {
+                        nr.sample(&mut rng)
+                    }
+                });
+                Measurement::Se3(a.inverse().compose(b).plus(&noise))
+            }
+            (Vertex::Se2(a), Vertex::Se2(b)) => {
+                let noise = Vector3::from_fn(|k, _| {
+                    if k < 2 {
+                        nt.sample(&mut rng)
+                    } else {
+                        nr.sample(&mut rng)
+                    }
+                });
+                Measurement::Se2(a.inverse().compose(b).plus(&noise))
+            }
+            _ => unreachable!("a grid holds poses of one kind"),
+        };
+        Edge::new(i as u64, j as u64, measurement, information.clone())
+    };
+    for (k, &[x, y, z]) in sites.iter().enumerate().skip(1) {
+        let odometry = measure(k - 1, k);
+        let next = match (&chained[k - 1], &odometry.measurement) {
+            (Vertex::Se3(p), Measurement::Se3(m)) => Vertex::Se3(p.compose(m)),
+            (Vertex::Se2(p), Measurement::Se2(m)) => Vertex::Se2(p.compose(m)),
+            _ => unreachable!("a grid holds poses of one kind"),
+        };
+        chained.push(next);
+        graph.edges.push(odometry);
+        // The neighbours one row either way (a reversed layer sweeps its rows downwards)
+        // and one layer down; those visited before the predecessor get a closure.
+        let neighbours = [
+            (y > 0).then(|| x + side * (y - 1 + side * z)),
+            (y + 1 < side).then(|| x + side * (y + 1 + side * z)),
+            (z > 0).then(|| x + side * (y + side * (z - 1))),
+        ];
+        for site in neighbours.into_iter().flatten() {
+            let i = index[site];
+            if i < k - 1 {
+                graph.edges.push(measure(i, k));
+            }
+        }
+    }
+    for (id, x) in chained.into_iter().enumerate() {
+        graph.vertices.insert(id as u64, x);
+    }
+    (graph, truth)
+}
+
+/// The lattice site (x, y, z) of the k-th pose of [`grid`]'s sweep: rows back and forth
+/// within a layer, and every other layer swept in reverse so that consecutive poses are
+/// always 1 m apart.
+fn grid_site(k: usize, side: usize) -> [usize; 3] {
+    let area = side * side;
+    let (layer, mut m) = (k / area, k % area);
+    if layer % 2 == 1 {
+        m = area - 1 - m;
+    }
+    let (row, col) = (m / side, m % side);
+    let x = if row % 2 == 0 { col } else { side - 1 - col };
+    [x, row, layer]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -261,5 +422,37 @@ mod tests {
         assert!((sd - 0.01).abs() < 0.0015, "σ_θ = {sd}");
         let (again, _) = manhattan(&ManhattanOptions::default());
         assert_eq!(again.edges.len(), graph.edges.len());
+    }
+
+    #[test]
+    fn a_grid_has_its_lattices_edges_and_one_metre_steps() {
+        for (three_d, poses, side) in [(false, 400, 20), (true, 343, 7)] {
+            let options = GridOptions {
+                poses,
+                three_d,
+                layers: 7,
+                ..GridOptions::default()
+            };
+            let (graph, truth) = grid(&options);
+            assert_eq!((truth.len(), graph.vertices.len()), (poses, poses));
+            // One closure per row and per layer neighbour already visited, except where that
+            // neighbour is the predecessor (the first pose of a row or a layer).
+            let rows = side * (side - 1) - (side - 1);
+            let expected = if three_d {
+                (poses - 1) + side * rows + (side - 1) * (side * side - 1)
+            } else {
+                (poses - 1) + rows
+            };
+            assert_eq!(graph.edges.len(), expected, "3D: {three_d}");
+            for e in &graph.edges {
+                let (a, b) = (&truth[e.from as usize], &truth[e.to as usize]);
+                let d = match (a, b) {
+                    (Vertex::Se2(a), Vertex::Se2(b)) => (a.translation() - b.translation()).norm(),
+                    (Vertex::Se3(a), Vertex::Se3(b)) => (a.translation() - b.translation()).norm(),
+                    _ => panic!("mixed poses"),
+                };
+                assert!((d - 1.0).abs() < 1e-9, "edge {}-{} spans {d} m", e.from, e.to);
+            }
+        }
     }
 }

@@ -21,7 +21,9 @@ use super::{JacobianSystem, LinearSolver, LinearSolverError, SparseSystem};
 /// The fill-reducing ordering of a sparse symmetric factorisation.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub enum Ordering {
-    /// Approximate minimum degree (faer's AMD), computed from the pattern in `analyze`.
+    /// Approximate minimum degree (faer's AMD), computed in `analyze` from the pattern of
+    /// H's variable blocks when they have more than one column (each block's columns then
+    /// stay together), else from the scalar pattern.
     #[default]
     Amd,
     /// No reordering: factorise the matrix as numbered.
@@ -172,6 +174,65 @@ fn inverse_permutation(perm: &[usize], n: usize) -> Result<Vec<usize>, LinearSol
     Ok(inv)
 }
 
+/// AMD on the graph of H's variable blocks, expanded to their scalar columns, or `None` when
+/// every block is a single column (or the blocks do not tile H, which callers building H by
+/// hand may leave so).
+///
+/// Ordering the block graph instead of the scalar one follows CHOLMOD's and Ceres' practice
+/// for block-structured systems (Ceres orders the block pattern before its sparse Cholesky,
+/// `ceres/internal/reorder_program.cc`): the graph is smaller by the block size, so AMD is
+/// faster, and a block's columns stay consecutive, so they form supernodes of at least the
+/// block's width.
+fn block_amd(h: &SparseSystem) -> Result<Option<Vec<usize>>, LinearSolverError> {
+    let offsets = &h.block_offsets;
+    let blocks = offsets.len().saturating_sub(1);
+    let tiles = offsets.first() == Some(&0)
+        && offsets.last() == Some(&h.n)
+        && offsets.windows(2).all(|w| w[0] < w[1]);
+    if !tiles || blocks == h.n {
+        return Ok(None);
+    }
+    let mut block_of = vec![0usize; h.n];
+    for (b, w) in offsets.windows(2).enumerate() {
+        block_of[w[0]..w[1]].fill(b);
+    }
+    // The lower block pattern: the blocks that any column of block column b reaches.
+    let (mut col_ptr, mut row_idx) = (Vec::with_capacity(blocks + 1), Vec::new());
+    col_ptr.push(0usize);
+    let mut seen = vec![usize::MAX; blocks];
+    for (b, w) in offsets.windows(2).enumerate() {
+        let start = row_idx.len();
+        for j in w[0]..w[1] {
+            for &i in &h.row_idx[h.col_ptr[j]..h.col_ptr[j + 1]] {
+                let bi = block_of[i];
+                if seen[bi] != b {
+                    seen[bi] = b;
+                    row_idx.push(bi);
+                }
+            }
+        }
+        row_idx[start..].sort_unstable();
+        col_ptr.push(row_idx.len());
+    }
+    let nnz = row_idx.len();
+    let pattern = SymbolicSparseColMat::new_checked(blocks, blocks, col_ptr, None, row_idx);
+    let (mut perm, mut inv) = (vec![0usize; blocks], vec![0usize; blocks]);
+    let mut mem = scratch(faer::sparse::linalg::amd::order_scratch::<usize>(blocks, nnz))?;
+    faer::sparse::linalg::amd::order(
+        &mut perm,
+        &mut inv,
+        pattern.as_ref(),
+        Default::default(),
+        MemStack::new(&mut mem),
+    )
+    .map_err(faer_error)?;
+    Ok(Some(
+        perm.iter()
+            .flat_map(|&b| offsets[b]..offsets[b + 1])
+            .collect(),
+    ))
+}
+
 /// Which numeric factorisation a [`SymbolicFactor`] computes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) enum Kind {
@@ -271,12 +332,15 @@ impl SymbolicFactor {
         // faer 0.24's symbolic phase with `SymmetricOrdering::Identity` reads a lower
         // triangle as if it were the upper one (wrong elimination tree, then an index panic
         // in the numeric phase), so the identity goes through the permuted path instead.
-        let identity: Vec<usize>;
+        let computed: Option<Vec<usize>>;
         let perm = match ordering {
-            Ordering::Amd => None,
+            Ordering::Amd => {
+                computed = block_amd(h)?;
+                computed.as_ref()
+            }
             Ordering::Identity => {
-                identity = (0..n).collect();
-                Some(&identity)
+                computed = Some((0..n).collect());
+                computed.as_ref()
             }
             Ordering::Custom(perm) => Some(perm),
         };

@@ -34,6 +34,8 @@ enum Command {
     /// Add outlier loop closures as Vertigo's generateDataset.py does, and list them in
     /// OUTPUT.outliers.
     Corrupt(tools::CorruptArgs),
+    /// Write a simulated pose graph (a grid, a Manhattan world or a car route) and its truth.
+    Generate(tools::GenerateArgs),
     /// Simulate a calibration data set (raw sensor streams and ground truth).
     Simulate(calibrate::SimulateArgs),
     /// Estimate poses, calibration parameters and covariances from a calibration data set.
@@ -51,6 +53,7 @@ fn main() -> ExitCode {
         Command::Optimize(args) => optimize::optimize(args),
         Command::Evaluate(args) => tools::evaluate_command(args),
         Command::Corrupt(args) => tools::corrupt_command(args),
+        Command::Generate(args) => tools::generate_command(args),
         Command::Simulate(args) => calibrate::simulate_command(args),
         Command::Calibrate(args) => calibrate::calibrate_command(args),
         Command::Ba(args) => ba::ba_command(args),

@@ -1,4 +1,4 @@
-//! `sextant evaluate` and `sextant corrupt`.
+//! `sextant evaluate`, `sextant corrupt` and `sextant generate`.
 
 use std::path::PathBuf;
 
@@ -10,7 +10,9 @@ use sextant_slam::corrupt::{
 };
 use sextant_slam::io::{self, ReadOptions};
 use sextant_slam::metrics::{Alignment, TrajectoryErrors, evaluate, matched};
+use sextant_slam::graph::{PoseGraph, Vertex};
 use sextant_slam::pipeline::graph_format;
+use sextant_slam::synthetic::{CarOptions, GridOptions, ManhattanOptions, car_route, grid, manhattan};
 
 use crate::{load, print_json, print_text};
 
@@ -168,4 +170,88 @@ fn stats_line(name: &str, s: &sextant_slam::metrics::Stats) -> String {
         "{name:<22} {:>12.6} {:>12.6} {:>12.6} {:>12.6}",
         s.rmse, s.mean, s.median, s.max
     )
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum WorldArg {
+    /// A square lattice (3D: stacked layers of one) swept row by row, each pose closing loops to its
+    /// visited neighbours: about 2N (3D: 3N) edges, for scale benchmarks.
+    Grid,
+    /// Olson's Manhattan world: random turns on a 1 m grid, loop closures to earlier visits.
+    Manhattan,
+    /// A KITTI-like car route: edges only, metres of drift, few strong loop closures.
+    CarRoute,
+}
+
+#[derive(clap::Args)]
+pub struct GenerateArgs {
+    /// The kind of world.
+    #[arg(value_enum)]
+    world: WorldArg,
+    /// Number of poses.
+    #[arg(long, default_value_t = 10_000)]
+    poses: usize,
+    /// A 3D grid of SE(3) poses (grid only).
+    #[arg(long)]
+    three_d: bool,
+    /// The layers of a 3D grid (a cube: as many as its side).
+    #[arg(long, default_value_t = 4)]
+    layers: usize,
+    /// The seed of the noise (the same seed gives the same file).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Where to write the graph (g2o; TORO for .graph).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Where to write the true poses, as a graph of vertices only.
+    #[arg(long)]
+    ground_truth: Option<PathBuf>,
+}
+
+/// Runs `sextant generate`.
+pub fn generate_command(args: GenerateArgs) -> Result<(), SlamError> {
+    if args.poses == 0 {
+        return Err(SlamError::InvalidOption {
+            option: "--poses",
+            value: "0".into(),
+            reason: "a graph needs at least one pose".into(),
+        });
+    }
+    let (graph, truth) = match args.world {
+        WorldArg::Grid => grid(&GridOptions {
+            poses: args.poses,
+            three_d: args.three_d,
+            layers: args.layers,
+            seed: args.seed,
+            ..GridOptions::default()
+        }),
+        WorldArg::Manhattan => planar(manhattan(&ManhattanOptions {
+            poses: args.poses,
+            seed: args.seed,
+            ..ManhattanOptions::default()
+        })),
+        WorldArg::CarRoute => planar(car_route(&CarOptions {
+            poses: args.poses,
+            seed: args.seed,
+            ..CarOptions::default()
+        })),
+    };
+    io::write_graph(&graph, &args.output, graph_format(&args.output))?;
+    if let Some(path) = &args.ground_truth {
+        let mut gt = PoseGraph::new();
+        gt.vertices.extend(truth.into_iter().enumerate().map(|(i, v)| (i as u64, v)));
+        io::write_graph(&gt, path, graph_format(path))?;
+    }
+    eprintln!(
+        "wrote {} ({} poses, {} edges)",
+        args.output.display(),
+        args.poses,
+        graph.edges.len()
+    );
+    Ok(())
+}
+
+/// A planar world's graph with its true poses as vertices.
+fn planar((graph, truth): (PoseGraph, Vec<sextant_manifolds::Se2>)) -> (PoseGraph, Vec<Vertex>) {
+    (graph, truth.into_iter().map(Vertex::Se2).collect())
 }
