@@ -13,8 +13,10 @@ no other flag under `/usr/bin/time -f %M` (peak RSS). One run at a time; nothing
 should run on the machine. The table gives the iterations, the start's seconds
 (`init_seconds`: `--init auto` picks the chordal relaxation on these drifted guesses), the
 optimiser's seconds (`solve_seconds`, as in benches/peers/compare.py), the whole program's,
-its peak memory, and the solve time per edge, which stays near constant when the cost grows
-near-linearly in the edges.
+its peak memory, and the solve time per edge, in all and without the sparse factorisation.
+The factorisation of a planar lattice's normal equations costs Θ(n^1.5) flops in any
+elimination order (Hoffman, Martin & Rose 1973; nested dissection attains it, George 1973),
+so only the rest can grow linearly in the edges.
 """
 import argparse
 import json
@@ -28,6 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "peers"))
 from compare import run  # noqa: E402  (the peers' runner: /usr/bin/time, timeout, JSON)
 
 ROOT = Path(__file__).resolve().parent.parent
+HEAD = ("| grid | poses | edges | iterations | final χ² | init [s] | solve [s] | of which "
+        "factorising [s] | total [s] | peak RSS [MB] | solve [µs] / edge | the rest of the "
+        "solve [µs] / edge |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
 
 
 def main():
@@ -60,9 +65,7 @@ def main():
             rows.append({"dim": dim, "poses": poses, "record": record, "peak_rss_mb": rss_mb,
                          "error": error})
             print(line(rows[-1]), file=sys.stderr, flush=True)
-    print("| grid | poses | edges | iterations | final χ² | init [s] | solve [s] | total [s] "
-          "| peak RSS [MB] | solve [µs] / edge |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print(HEAD)
     for r in rows:
         print(line(r))
     if args.json_out:
@@ -70,15 +73,17 @@ def main():
 
 
 def line(r):
-    """One markdown row of the table."""
+    """One markdown row of the table: "the rest" is the solve without the linear solver
+    (evaluating, assembling, the structure), the part that should grow linearly in the edges."""
     head = f"| {r['dim']}D | {r['poses']} |"
     if r["error"]:
-        return f"{head} {r['error']} | | | | | | | |"
+        return f"{head} {r['error']} | | | | | | | | | |"
     d = r["record"]
-    edges = d["factors"]
+    edges, solve, factor = d["factors"], d["solve_seconds"], d["linear_solver_seconds"]
     return (f"{head} {edges} | {d['iterations']} | {d['final_chi2']:.6g} | "
-            f"{d['init_seconds']:.2f} | {d['solve_seconds']:.2f} | {d['total_seconds']:.2f} | "
-            f"{r['peak_rss_mb']:.0f} | {1e6 * d['solve_seconds'] / edges:.1f} |")
+            f"{d['init_seconds']:.2f} | {solve:.2f} | {factor:.2f} | {d['total_seconds']:.2f} | "
+            f"{r['peak_rss_mb']:.0f} | {1e6 * solve / edges:.1f} | "
+            f"{1e6 * (solve - factor) / edges:.1f} |")
 
 
 if __name__ == "__main__":

@@ -292,7 +292,11 @@ pub fn grid(options: &GridOptions) -> (PoseGraph, Vec<Vertex>) {
     let truth: Vec<Vertex> = sites
         .iter()
         .map(|&[x, y, z]| {
-            let yaw = if y % 2 == 0 { 0.0 } else { std::f64::consts::PI };
+            let yaw = if y % 2 == 0 {
+                0.0
+            } else {
+                std::f64::consts::PI
+            };
             if options.three_d {
                 let t = Vector3::new(x as f64, y as f64, z as f64);
                 Vertex::Se3(Se3::from_parts(So3::exp(&Vector3::new(0.0, 0.0, yaw)), t))
@@ -306,7 +310,10 @@ pub fn grid(options: &GridOptions) -> (PoseGraph, Vec<Vertex>) {
         index[x + side * (y + side * z)] = k;
     }
     let mut rng = StdRng::seed_from_u64(options.seed);
-    let (st, sr) = (options.sigma_translation.abs(), options.sigma_rotation.abs());
+    let (st, sr) = (
+        options.sigma_translation.abs(),
+        options.sigma_rotation.abs(),
+    );
     let normal = |s: f64| Normal::new(0.0, s).unwrap_or_else(|_| unreachable!("σ ≥ 0"));
     let (nt, nr) = (normal(st), normal(sr));
     let (it, ir) = (1.0 / (st * st).max(1e-12), 1.0 / (sr * sr).max(1e-12));
@@ -324,7 +331,7 @@ pub fn grid(options: &GridOptions) -> (PoseGraph, Vec<Vertex>) {
     };
     let mut graph = PoseGraph::new();
     let mut chained = Vec::with_capacity(n);
-    chained.push(truth[0].clone());
+    chained.push(truth[0]);
     let mut measure = |i: usize, j: usize| {
         let measurement = match (&truth[i], &truth[j]) {
             (Vertex::Se3(a), Vertex::Se3(b)) => {
@@ -451,7 +458,12 @@ mod tests {
                     (Vertex::Se3(a), Vertex::Se3(b)) => (a.translation() - b.translation()).norm(),
                     _ => panic!("mixed poses"),
                 };
-                assert!((d - 1.0).abs() < 1e-9, "edge {}-{} spans {d} m", e.from, e.to);
+                assert!(
+                    (d - 1.0).abs() < 1e-9,
+                    "edge {}-{} spans {d} m",
+                    e.from,
+                    e.to
+                );
             }
         }
     }

@@ -10,7 +10,7 @@ use sextant_manifolds::Manifold;
 use sextant_slam::graph::Vertex;
 use sextant_slam::io::{ReadOptions, read_graph};
 use sextant_slam::posegraph::{ErrorConvention, chi2};
-use sextant_slam::synthetic::{ManhattanOptions, manhattan};
+use sextant_slam::synthetic::{GridOptions, ManhattanOptions, grid, manhattan};
 
 use program::{data, same, sextant, text};
 
@@ -249,4 +249,49 @@ fn output_is_what_it_was_before_the_refactor() {
             panic!("{e}\nnow: {now}");
         }
     }
+}
+
+#[test]
+fn generate_writes_the_library_grid_and_its_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, gt) = (dir.path().join("grid.g2o"), dir.path().join("truth.g2o"));
+    let o = sextant(&[
+        "generate",
+        "grid",
+        "--poses",
+        "200",
+        "--three-d",
+        "--seed",
+        "2",
+        "-o",
+        out.to_str().unwrap(),
+        "--ground-truth",
+        gt.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let (expected, truth) = grid(&GridOptions {
+        poses: 200,
+        three_d: true,
+        seed: 2,
+        ..GridOptions::default()
+    });
+    let read = |p: &Path| read_graph(p, &ReadOptions::default()).unwrap().graph;
+    let (written, written_truth) = (read(&out), read(&gt));
+    assert_eq!(written.edges.len(), expected.edges.len());
+    assert_eq!(written.vertices.len(), 200);
+    assert_eq!(written_truth.vertices.len(), truth.len());
+    assert!(written.is_3d() && written_truth.is_3d());
+    // A graph that needs at least one pose says so, and writes nothing.
+    let none = dir.path().join("none.g2o");
+    let o = sextant(&[
+        "generate",
+        "grid",
+        "--poses",
+        "0",
+        "-o",
+        none.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(text(&o.stderr).contains("--poses"), "{}", text(&o.stderr));
+    assert!(!none.exists());
 }

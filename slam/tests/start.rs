@@ -7,13 +7,13 @@ use std::collections::BTreeMap;
 
 use nalgebra::DMatrix;
 use sextant_core::{LevenbergMarquardt, Options, Problem, Summary};
+use sextant_slam::corrupt::{CorruptOptions, OutlierMode, corrupt};
 use sextant_slam::graph::{PoseGraph, Vertex};
 use sextant_slam::init::{self, Initialization, initial_values};
 use sextant_slam::io;
 use sextant_slam::metrics::{Alignment, evaluate, matched};
 use sextant_slam::posegraph::{ErrorConvention, build_problem, solution};
 use sextant_slam::robust::{self, RobustMethod, Selection};
-use sextant_slam::corrupt::{CorruptOptions, OutlierMode, corrupt};
 use sextant_slam::synthetic::{
     CarOptions, GridOptions, ManhattanOptions, car_route, grid, manhattan,
 };
@@ -270,7 +270,7 @@ fn auto_and_gnc_on_a_3d_grid_where_a_third_of_the_edges_are_outliers() {
             &start,
             ErrorConvention::G2o,
             "",
-            method.clone(),
+            method,
             Selection::LoopClosures,
             lm,
         )

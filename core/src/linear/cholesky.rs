@@ -217,7 +217,9 @@ fn block_amd(h: &SparseSystem) -> Result<Option<Vec<usize>>, LinearSolverError> 
     let nnz = row_idx.len();
     let pattern = SymbolicSparseColMat::new_checked(blocks, blocks, col_ptr, None, row_idx);
     let (mut perm, mut inv) = (vec![0usize; blocks], vec![0usize; blocks]);
-    let mut mem = scratch(faer::sparse::linalg::amd::order_scratch::<usize>(blocks, nnz))?;
+    let mut mem = scratch(faer::sparse::linalg::amd::order_scratch::<usize>(
+        blocks, nnz,
+    ))?;
     faer::sparse::linalg::amd::order(
         &mut perm,
         &mut inv,

@@ -8,11 +8,13 @@ use sextant_slam::corrupt::{
     CorruptOptions, DEFAULT_GROUP_SIZE, OutlierInformation, OutlierMode, corrupt, outliers_path,
     write_outliers,
 };
+use sextant_slam::graph::{PoseGraph, Vertex};
 use sextant_slam::io::{self, ReadOptions};
 use sextant_slam::metrics::{Alignment, TrajectoryErrors, evaluate, matched};
-use sextant_slam::graph::{PoseGraph, Vertex};
 use sextant_slam::pipeline::graph_format;
-use sextant_slam::synthetic::{CarOptions, GridOptions, ManhattanOptions, car_route, grid, manhattan};
+use sextant_slam::synthetic::{
+    CarOptions, GridOptions, ManhattanOptions, car_route, grid, manhattan,
+};
 
 use crate::{load, print_json, print_text};
 
@@ -239,7 +241,8 @@ pub fn generate_command(args: GenerateArgs) -> Result<(), SlamError> {
     io::write_graph(&graph, &args.output, graph_format(&args.output))?;
     if let Some(path) = &args.ground_truth {
         let mut gt = PoseGraph::new();
-        gt.vertices.extend(truth.into_iter().enumerate().map(|(i, v)| (i as u64, v)));
+        gt.vertices
+            .extend(truth.into_iter().enumerate().map(|(i, v)| (i as u64, v)));
         io::write_graph(&gt, path, graph_format(path))?;
     }
     eprintln!(
