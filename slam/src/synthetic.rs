@@ -333,26 +333,22 @@ pub fn grid(options: &GridOptions) -> (PoseGraph, Vec<Vertex>) {
     let mut chained = Vec::with_capacity(n);
     chained.push(truth[0]);
     let mut measure = |i: usize, j: usize| {
+        // The translation coordinates come first in both tangents.
+        let mut noise = |k: usize, translations: usize| {
+            if k < translations {
+                nt.sample(&mut rng)
+            } else {
+                nr.sample(&mut rng)
+            }
+        };
         let measurement = match (&truth[i], &truth[j]) {
             (Vertex::Se3(a), Vertex::Se3(b)) => {
-                let noise = Vector6::from_fn(|k, _| {
-                    if k < 3 {
-                        nt.sample(&mut rng)
-                    } else {
-                        nr.sample(&mut rng)
-                    }
-                });
-                Measurement::Se3(a.inverse().compose(b).plus(&noise))
+                let n = Vector6::from_fn(|k, _| noise(k, 3));
+                Measurement::Se3(a.inverse().compose(b).plus(&n))
             }
             (Vertex::Se2(a), Vertex::Se2(b)) => {
-                let noise = Vector3::from_fn(|k, _| {
-                    if k < 2 {
-                        nt.sample(&mut rng)
-                    } else {
-                        nr.sample(&mut rng)
-                    }
-                });
-                Measurement::Se2(a.inverse().compose(b).plus(&noise))
+                let n = Vector3::from_fn(|k, _| noise(k, 2));
+                Measurement::Se2(a.inverse().compose(b).plus(&n))
             }
             _ => unreachable!("a grid holds poses of one kind"),
         };

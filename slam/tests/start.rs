@@ -61,11 +61,12 @@ fn drifting_route(sigma_theta: f64, overstated: f64) -> PoseGraph {
     graph
 }
 
-fn solve(
+/// The robust solution from `start`, and the indices of the edges it rejected.
+fn solve_rejecting(
     graph: &PoseGraph,
     start: &BTreeMap<u64, Vertex>,
     method: RobustMethod,
-) -> BTreeMap<u64, Vertex> {
+) -> (BTreeMap<u64, Vertex>, Vec<usize>) {
     let solved = robust::solve(
         graph,
         start,
@@ -76,7 +77,18 @@ fn solve(
         lm,
     )
     .unwrap();
-    solution(&solved.problem.built.problem, start).unwrap()
+    (
+        solution(&solved.problem.built.problem, start).unwrap(),
+        solved.problem.rejected().unwrap(),
+    )
+}
+
+fn solve(
+    graph: &PoseGraph,
+    start: &BTreeMap<u64, Vertex>,
+    method: RobustMethod,
+) -> BTreeMap<u64, Vertex> {
+    solve_rejecting(graph, start, method).0
 }
 
 #[test]
@@ -265,20 +277,9 @@ fn auto_and_gnc_on_a_3d_grid_where_a_third_of_the_edges_are_outliers() {
     .unwrap();
     assert_eq!(spoiled.graph.edges.len(), 450);
     for method in [RobustMethod::Auto, RobustMethod::GncTls(None)] {
-        let solved = robust::solve(
-            &spoiled.graph,
-            &start,
-            ErrorConvention::G2o,
-            "",
-            method,
-            Selection::LoopClosures,
-            lm,
-        )
-        .unwrap();
-        let result = solution(&solved.problem.built.problem, &start).unwrap();
+        let (result, rejected) = solve_rejecting(&spoiled.graph, &start, method);
         let off = ate(&result, &optimum);
         assert!(off < 0.1, "{method}: {off} m off the clean optimum");
-        let rejected = solved.problem.rejected().unwrap();
         let caught = spoiled
             .outliers
             .iter()
