@@ -345,10 +345,6 @@ impl Chordal<'_> {
     /// sin) fitted to the measured relative rotations, then projected onto SO(3) / SO(2).
     fn rotations(&self) -> Result<Rotations, SlamError> {
         let mut rot = Problem::new();
-        let root_rows = match self.root_pose {
-            Pose::Three(x) => x.rotation().matrix(),
-            Pose::Two(_) => Matrix3::identity(),
-        };
         for &id in &self.ids {
             let key = rotation_key(id);
             match self.root_pose {
@@ -399,6 +395,12 @@ impl Chordal<'_> {
             }
             return Ok(out);
         }
+        // The three row problems share H; each still gets its own analysis and
+        // factorisation through the optimiser, each 1/27 of the flops of the former R⁹ solve.
+        let root_rows = match self.root_pose {
+            Pose::Three(x) => x.rotation().matrix(),
+            Pose::Two(_) => Matrix3::identity(),
+        };
         let mut rows: BTreeMap<u64, Matrix3<f64>> = BTreeMap::new();
         for k in 0..3 {
             *rot.values_mut()

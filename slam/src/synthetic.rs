@@ -266,19 +266,23 @@ impl Default for GridOptions {
 }
 
 /// A robot sweeping a square lattice of side ⌈√(N/L)⌉ m row by row, back and forth, layer
-/// after layer (L = 1 in 2D, [`GridOptions::layers`] in 3D): the synthetic grids of the pose-graph literature (the
-/// sphere/cube benchmarks of Kümmerle et al. 2011, "g2o", and Grisetti et al. 2007), sized
-/// at will for scale benchmarks. Each pose has an odometry edge to its predecessor and a loop
-/// closure to each lattice neighbour it has already visited in the next row either way
-/// (and, in 3D, one layer down), so a graph has about 2N (3D: 3N) edges and a sparsity that grows linearly.
+/// after layer (L = 1 in 2D, [`GridOptions::layers`] in 3D), sized at will for scale
+/// benchmarks. Each pose has an odometry edge to its predecessor and a loop closure to each
+/// lattice neighbour it has already visited in the next row either way (and, in 3D, one
+/// layer down), so a graph has about 2N edges (3D with 4 layers: 2.7N; a cube: 3N) and a
+/// sparsity that grows linearly.
 ///
 /// Every measurement is the true relative pose z ⊕ n, n ~ N(0, diag(σ_t², σ_t², σ_r²)) in
 /// 2D and N(0, diag(σ_t² I₃, σ_r² I₃)) in 3D. The information is written in g2o's
 /// convention: in 3D its rotation block is 4/σ_r², because g2o's error is the quaternion's
 /// vector part, θ/2 to first order. The vertices are the odometry chained from the origin
-/// (the drifted guess a front end hands over); returns the graph and the true poses.
+/// (the drifted guess a front end hands over); returns the graph and the true poses (none
+/// for N = 0).
 pub fn grid(options: &GridOptions) -> (PoseGraph, Vec<Vertex>) {
     let n = options.poses;
+    if n == 0 {
+        return (PoseGraph::new(), Vec::new());
+    }
     let layers = if options.three_d {
         options.layers.max(1)
     } else {

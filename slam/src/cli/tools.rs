@@ -176,8 +176,9 @@ fn stats_line(name: &str, s: &sextant_slam::metrics::Stats) -> String {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum WorldArg {
-    /// A square lattice (3D: stacked layers of one) swept row by row, each pose closing loops to its
-    /// visited neighbours: about 2N (3D: 3N) edges, for scale benchmarks.
+    /// A square lattice (3D: stacked layers of one) swept row by row, each pose closing
+    /// loops to its visited neighbours: about 2N edges (3D with 4 layers: 2.7N), for scale
+    /// benchmarks.
     Grid,
     /// Olson's Manhattan world: random turns on a 1 m grid, loop closures to earlier visits.
     Manhattan,
