@@ -170,8 +170,18 @@ fn lower_pattern(
             cum += dims[row];
         }
     }
+    // Sized exactly: H is the largest buffer of a bundle adjustment problem, and growing it
+    // by doubling held up to twice its size at the peak.
+    let nnz: usize = rows_of
+        .iter()
+        .enumerate()
+        .map(|(b, rows)| {
+            let d = dims[b];
+            d * (d + 1) / 2 + d * rows.iter().map(|&r| dims[r]).sum::<usize>()
+        })
+        .sum();
     let mut col_ptr = Vec::with_capacity(n + 1);
-    let mut row_idx = Vec::new();
+    let mut row_idx = Vec::with_capacity(nnz);
     col_ptr.push(0);
     for (b, rows) in rows_of.iter().enumerate() {
         for k in 0..dims[b] {
@@ -183,7 +193,7 @@ fn lower_pattern(
         }
     }
     let diag = col_ptr[..n].to_vec();
-    let nnz = row_idx.len();
+    debug_assert_eq!(row_idx.len(), nnz);
     let h = SparseSystem {
         n,
         col_ptr,
@@ -416,46 +426,30 @@ impl Structure {
     /// H ← Σ JᵢᵀJᵢ, g ← Σ Jᵢᵀrᵢ in factor order, from the last evaluation with Jacobians.
     pub fn scatter(&mut self) {
         let h = &mut self.h;
-        h.values.iter_mut().for_each(|v| *v = 0.0);
-        self.gradient.iter_mut().for_each(|v| *v = 0.0);
-        let offs = &h.block_offsets;
+        h.values.fill(0.0);
+        self.gradient.fill(0.0);
+        let mut target = Target {
+            offsets: &h.block_offsets,
+            col_ptr: &h.col_ptr,
+            values: &mut h.values,
+            gradient: &mut self.gradient,
+        };
         for l in &self.layouts {
-            let m = l.m;
-            let r = &self.r_buf[l.r_off..l.r_off + m];
-            let j = &self.j_buf[l.j_off..l.j_off + m * l.n];
-            let col = |c: usize| &j[c * m..(c + 1) * m];
-            let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+            let r = &self.r_buf[l.r_off..l.r_off + l.m];
+            let j = &self.j_buf[l.j_off..l.j_off + l.m * l.n];
             let own = &self.slots[l.slots.0..l.slots.1];
-            for slot in own {
-                if let Some(b) = slot.block {
-                    for i in 0..offs[b + 1] - offs[b] {
-                        self.gradient[offs[b] + i] += dot(col(slot.col + i), r);
-                    }
-                }
-            }
-            for p in &self.pairs[l.pairs.0..l.pairs.1] {
-                let (rs, cs) = (own[p.row_slot], own[p.col_slot]);
-                let (Some(bi), Some(bj)) = (rs.block, cs.block) else {
-                    continue;
-                };
-                let (di, dj, oj) = (offs[bi + 1] - offs[bi], offs[bj + 1] - offs[bj], offs[bj]);
-                for k in 0..dj {
-                    let jc = col(cs.col + k);
-                    let ptr = h.col_ptr[oj + k];
-                    if p.diagonal {
-                        for i in k..di {
-                            h.values[ptr + i - k] += dot(col(rs.col + i), jc);
-                        }
-                    } else {
-                        let start = ptr + (dj - k) + p.base;
-                        for i in 0..di {
-                            h.values[start + i] += dot(col(rs.col + i), jc);
-                        }
-                    }
-                }
+            let pairs = &self.pairs[l.pairs.0..l.pairs.1];
+            // Literal residual dimensions (a reprojection's 2, the 3 and 6 of planar and
+            // spatial pose graphs) let the compiler unroll the inlined kernel's dot products.
+            match l.m {
+                2 => target.add(own, pairs, r, j, 2),
+                3 => target.add(own, pairs, r, j, 3),
+                6 => target.add(own, pairs, r, j, 6),
+                m => target.add(own, pairs, r, j, m),
             }
         }
         if let Some(jac) = &mut self.jacobian {
+            let offs = &self.h.block_offsets;
             jac.residual.copy_from_slice(&self.r_buf);
             for l in &self.layouts {
                 let m = l.m;
@@ -480,6 +474,54 @@ impl Structure {
                 .at_mut(pos)
                 .retract_from(values.at(pos), &delta[offs[b]..offs[b + 1]]);
             debug_assert!(done, "out is a copy of values");
+        }
+    }
+}
+
+/// Where [`Structure::scatter`] adds the factors' terms: H's lower triangle and the gradient.
+struct Target<'a> {
+    offsets: &'a [usize],
+    col_ptr: &'a [usize],
+    values: &'a mut [f64],
+    gradient: &'a mut [f64],
+}
+
+impl Target<'_> {
+    /// Adds one factor's Jᵀr to the gradient and JᵀJ to H: `own` are its variable slots,
+    /// `pairs` its blocks of H, `r` its m residuals and `j` its m × n Jacobian (column-major).
+    #[inline(always)]
+    fn add(&mut self, own: &[Slot], pairs: &[Pair], r: &[f64], j: &[f64], m: usize) {
+        let offs = self.offsets;
+        let col = |c: usize| &j[c * m..(c + 1) * m];
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        for slot in own {
+            if let Some(b) = slot.block {
+                for i in 0..offs[b + 1] - offs[b] {
+                    self.gradient[offs[b] + i] += dot(col(slot.col + i), r);
+                }
+            }
+        }
+        for p in pairs {
+            let (rs, cs) = (own[p.row_slot], own[p.col_slot]);
+            let (Some(bi), Some(bj)) = (rs.block, cs.block) else {
+                continue;
+            };
+            let (di, dj, oj) = (offs[bi + 1] - offs[bi], offs[bj + 1] - offs[bj], offs[bj]);
+            for k in 0..dj {
+                let jc = col(cs.col + k);
+                let ptr = self.col_ptr[oj + k];
+                // A diagonal block stores rows k.. of its column k; an off-diagonal one all
+                // of its rows, after the column's diagonal part and the blocks above it.
+                let (first, start) = if p.diagonal {
+                    (k, ptr)
+                } else {
+                    (0, ptr + (dj - k) + p.base)
+                };
+                let dst = &mut self.values[start..start + di - first];
+                for (i, v) in dst.iter_mut().enumerate() {
+                    *v += dot(col(rs.col + first + i), jc);
+                }
+            }
         }
     }
 }

@@ -358,8 +358,6 @@ impl<'a> Run<'a> {
 
     /// −(gᵀδ + ½δᵀHδ), the decrease the quadratic model predicts.
     fn predicted(&self, delta: &[f64]) -> f64 {
-        let mut hd = vec![0.0; delta.len()];
-        self.structure.h.mul_vec(delta, &mut hd);
         let gd: f64 = self
             .structure
             .gradient
@@ -367,8 +365,7 @@ impl<'a> Run<'a> {
             .zip(delta)
             .map(|(a, b)| a * b)
             .sum();
-        let dhd: f64 = hd.iter().zip(delta).map(|(a, b)| a * b).sum();
-        -(gd + 0.5 * dhd)
+        -(gd + 0.5 * self.structure.h.quadratic_form(delta))
     }
 
     fn gradient_norm(&self) -> f64 {
@@ -963,10 +960,8 @@ impl Dogleg {
         // Steepest descent in y = Dδ: −α D⁻¹g with α = ‖D⁻¹g‖² / (D⁻²g)ᵀH(D⁻²g).
         let g = &run.structure.gradient;
         let dg: Vec<f64> = g.iter().zip(&d2).map(|(g, d)| g / d).collect();
-        let mut hdg = vec![0.0; dg.len()];
-        run.structure.h.mul_vec(&dg, &mut hdg);
         let num: f64 = g.iter().zip(&dg).map(|(a, b)| a * b).sum();
-        let den: f64 = dg.iter().zip(&hdg).map(|(a, b)| a * b).sum();
+        let den = run.structure.h.quadratic_form(&dg);
         let alpha = if den > 0.0 { num / den } else { 0.0 };
         let cauchy: Vec<f64> = dg.iter().map(|v| -alpha * v).collect();
         let scale: Vec<f64> = d2.iter().map(|v| v.sqrt()).collect();

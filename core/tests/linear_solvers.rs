@@ -816,6 +816,25 @@ fn pcg_converges_with_default_settings() {
 }
 
 #[test]
+fn the_quadratic_form_is_x_dot_the_product() {
+    for (p, label) in [
+        (grid_problem(6, 6, 120), "grid"),
+        (random_problem(101, 121), "random"),
+    ] {
+        let s = p.system();
+        let x = random_vec(p.n(), 122);
+        let mut ax = vec![0.0; p.n()];
+        s.mul_vec(&x, &mut ax);
+        let expected: f64 = ax.iter().zip(&x).map(|(a, b)| a * b).sum();
+        let found = s.quadratic_form(&x);
+        assert!(
+            (found - expected).abs() <= 1e-12 * expected.abs(),
+            "{label}: {found} against {expected}"
+        );
+    }
+}
+
+#[test]
 fn pcg_reports_non_convergence() {
     let p = grid_problem(10, 10, 110);
     let s = p.system();

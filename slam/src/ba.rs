@@ -211,15 +211,21 @@ pub struct BaReport {
 /// (pixels) and `loss`. Nothing is held constant: as in Ceres' `bundle_adjuster`, the gauge
 /// (a similarity of the whole scene) is left to the damping of Levenberg-Marquardt.
 ///
+/// The points are added before the cameras, as Ceres orders its eliminated blocks first:
+/// H's lower triangle then keeps a point's block of C and its couplings W to the cameras that
+/// see it in the point's own three columns, so the linearisation writes and the Schur
+/// solvers read each point's entries together instead of scattering them over the camera
+/// columns (problem-49-7776, sparse Schur: 3.2 → 2.0 s, 32 iterations either way).
+///
 /// # Errors
 /// [`SlamError::Core`] if a factor cannot be added (it cannot for a parsed file).
 pub fn build_problem(bal: &BalProblem, loss: BaLoss) -> Result<Problem, SlamError> {
     let mut problem = Problem::new();
-    for (i, c) in bal.cameras.iter().enumerate() {
-        problem.add_variable(camera_key(i), *c);
-    }
     for (j, p) in bal.points.iter().enumerate() {
         problem.add_variable(point_key(j), *p);
+    }
+    for (i, c) in bal.cameras.iter().enumerate() {
+        problem.add_variable(camera_key(i), *c);
     }
     let kernel = loss.kernel();
     for o in &bal.observations {

@@ -91,6 +91,28 @@ impl SparseSystem {
             }
         }
     }
+
+    /// xᵀ A x for the symmetric matrix whose lower triangle this is: one pass over the stored
+    /// entries that only reads, instead of [`mul_vec`](Self::mul_vec) and a dot product.
+    pub fn quadratic_form(&self, x: &[f64]) -> f64 {
+        let mut diagonal = 0.0;
+        let mut off = 0.0;
+        for (j, &xj) in x.iter().enumerate().take(self.n) {
+            let (first, last) = (self.col_ptr[j], self.col_ptr[j + 1]);
+            let mut column = 0.0;
+            for (&i, &v) in self.row_idx[first..last]
+                .iter()
+                .zip(&self.values[first..last])
+            {
+                column += v * x[i];
+            }
+            // The column's diagonal entry is counted once, the others twice (symmetry).
+            let d = self.values[self.diag[j]] * x[j];
+            diagonal += d * xj;
+            off += (column - d) * xj;
+        }
+        diagonal + 2.0 * off
+    }
 }
 
 /// The whitened Jacobian J (m × n, compressed sparse column) and residual r of the current

@@ -66,8 +66,33 @@ struct Coupling {
     w_off: usize,
 }
 
-/// The `dest` of an entry of A (both of its blocks kept).
-const KEPT: usize = usize::MAX;
+/// `len` entries of H's values from `src` on, copied to `c` (when `to_c`) or `w` from `dst` on.
+#[derive(Clone, Copy, Debug)]
+struct Run {
+    src: usize,
+    dst: usize,
+    len: usize,
+    to_c: bool,
+}
+
+/// Appends entry `src` of H's values, bound for slot `dst` of `c` or `w`, to `runs`: it
+/// extends the last run when it follows it in both.
+fn push_entry(runs: &mut Vec<Run>, src: usize, dst: usize, to_c: bool) {
+    if let Some(last) = runs.last_mut()
+        && last.to_c == to_c
+        && last.src + last.len == src
+        && last.dst + last.len == dst
+    {
+        last.len += 1;
+        return;
+    }
+    runs.push(Run {
+        src,
+        dst,
+        len: 1,
+        to_c,
+    });
+}
 
 /// The partition of H into A, W and C for a set of eliminated blocks, built once per pattern,
 /// and the numeric buffers it fills on every solve.
@@ -82,9 +107,14 @@ struct Elimination {
     kept_block: Vec<usize>,
     eliminated: Vec<Eliminated>,
     couplings: Vec<Coupling>,
-    /// For each stored entry of H: its slot in `c` (below `c.len()`) or in `w` (offset by
-    /// `c.len()`), or `KEPT` for an entry of A.
-    dest: Vec<usize>,
+    /// The length of H's values the pattern was analysed for.
+    h_len: usize,
+    /// Where the entries of C and W sit in H: runs of entries consecutive in H's values and
+    /// in `c` or `w` alike. A point's column in H holds its rows of C and then one run per
+    /// camera that sees it, so the runs are ten times fewer than the entries.
+    runs: Vec<Run>,
+    /// Whether the runs fill every entry of `c` and `w`, so nothing needs zeroing first.
+    runs_cover: bool,
     /// The entries of A: (reduced row, reduced column, index in H's values), row ≥ column.
     kept_entries: Vec<(usize, usize, usize)>,
     /// The eliminated blocks' C, then their Cholesky factors L.
@@ -252,7 +282,13 @@ impl Numbering {
                 }
                 (true, false) => pairs.push((self.elim_index[bi], self.kept_block[bj])),
                 (false, true) => pairs.push((self.elim_index[bj], self.kept_block[bi])),
-                _ => {}
+                _ => continue,
+            }
+            // A block's entries are consecutive rows of a column: keep one per run, not
+            // one per entry of W (the pairs were most of the analysis' memory).
+            let n = pairs.len();
+            if n >= 2 && pairs[n - 1] == pairs[n - 2] {
+                pairs.pop();
             }
         }
         pairs.sort_unstable();
@@ -273,45 +309,43 @@ impl Numbering {
         Ok((couplings, w_len))
     }
 
-    /// For each stored entry of H its slot in C or W (see [`Elimination::dest`]), and the
-    /// entries of A.
+    /// Where H's entries of C and W go (see [`Elimination::runs`]), and the entries of A.
     fn destinations(
         &self,
         h: &SparseSystem,
         blocks: &Blocks,
         eliminate: &[bool],
         couplings: &[Coupling],
-    ) -> (Vec<usize>, Vec<(usize, usize, usize)>) {
+    ) -> (Vec<Run>, Vec<(usize, usize, usize)>) {
         let coupling_of = |e: usize, kept: usize| {
             let (first, last) = self.eliminated[e].couplings;
             let found = couplings[first..last].partition_point(|c| c.kept < kept);
             couplings[first + found]
         };
-        let mut dest = vec![KEPT; h.values.len()];
+        let mut runs = Vec::new();
         let mut kept_entries = Vec::new();
         for (i, j, p) in stored_entries(h) {
             let (bi, bj) = (blocks.block_of[i], blocks.block_of[j]);
             let (li, lj) = (i - blocks.offsets[bi], j - blocks.offsets[bj]);
-            dest[p] = match (eliminate[bi], eliminate[bj]) {
+            match (eliminate[bi], eliminate[bj]) {
                 (true, true) => {
                     let e = &self.eliminated[self.elim_index[bi]];
-                    e.c_off + lj * e.dim + li
+                    push_entry(&mut runs, p, e.c_off + lj * e.dim + li, true);
                 }
                 (false, true) => {
                     let c = coupling_of(self.elim_index[bj], self.kept_block[bi]);
-                    self.c_len + c.w_off + lj * blocks.dim(bi) + li
+                    push_entry(&mut runs, p, c.w_off + lj * blocks.dim(bi) + li, false);
                 }
                 (true, false) => {
                     let c = coupling_of(self.elim_index[bi], self.kept_block[bj]);
-                    self.c_len + c.w_off + li * blocks.dim(bj) + lj
+                    push_entry(&mut runs, p, c.w_off + li * blocks.dim(bj) + lj, false);
                 }
                 (false, false) => {
                     kept_entries.push((self.reduced_index[i], self.reduced_index[j], p));
-                    KEPT
                 }
-            };
+            }
         }
-        (dest, kept_entries)
+        (runs, kept_entries)
     }
 }
 
@@ -323,7 +357,22 @@ impl Elimination {
         let eliminate = blocks.to_eliminate(h, ordering)?;
         let mut numbering = Numbering::new(&blocks, &eliminate);
         let (couplings, w_len) = numbering.couplings(h, &blocks, &eliminate)?;
-        let (dest, kept_entries) = numbering.destinations(h, &blocks, &eliminate, &couplings);
+        let (runs, kept_entries) = numbering.destinations(h, &blocks, &eliminate, &couplings);
+        // Every entry of C lies in H's lower triangle or mirrors one there; only the stored
+        // ones are copied, so C is filled when its lower triangles are.
+        let c_stored: usize = numbering
+            .eliminated
+            .iter()
+            .map(|e| e.dim * (e.dim + 1) / 2)
+            .sum();
+        let (to_c, to_w) = runs.iter().fold((0, 0), |(c, w), r| {
+            if r.to_c {
+                (c + r.len, w)
+            } else {
+                (c, w + r.len)
+            }
+        });
+        let runs_cover = to_c == c_stored && to_w == w_len;
         let Numbering {
             reduced_index,
             kept_offsets,
@@ -349,7 +398,9 @@ impl Elimination {
             kept_block: kept_of_reduced,
             eliminated,
             couplings,
-            dest,
+            h_len: h.values.len(),
+            runs,
+            runs_cover,
             kept_entries,
             c: vec![0.0; c_len],
             w: vec![0.0; w_len],
@@ -381,26 +432,21 @@ impl Elimination {
         damping: &[f64],
         rhs: &[f64],
     ) -> Result<(), LinearSolverError> {
-        if h.n != self.n || h.values.len() != self.dest.len() {
+        if h.n != self.n || h.values.len() != self.h_len {
             return Err(LinearSolverError::Invalid(
                 "the system's pattern differs from the analysed one; call analyze again".into(),
             ));
         }
         check_damping(h.n, damping)?;
-        let c_len = self.c.len();
-        // Zeroed first: a pattern may leave parts of a block out, and the buffers hold the
+        // Zeroed first when a pattern leaves parts of a block out: the buffers hold the
         // previous solve's factors.
-        self.c.fill(0.0);
-        self.w.fill(0.0);
-        for (&d, &v) in self.dest.iter().zip(&h.values) {
-            if d == KEPT {
-                continue;
-            }
-            if d < c_len {
-                self.c[d] = v;
-            } else {
-                self.w[d - c_len] = v;
-            }
+        if !self.runs_cover {
+            self.c.fill(0.0);
+            self.w.fill(0.0);
+        }
+        for r in &self.runs {
+            let to = if r.to_c { &mut self.c } else { &mut self.w };
+            to[r.dst..r.dst + r.len].copy_from_slice(&h.values[r.src..r.src + r.len]);
         }
         for (e, block) in self.eliminated.iter().enumerate() {
             let s = block.dim;
@@ -416,16 +462,12 @@ impl Elimination {
             for c in &self.couplings[block.couplings.0..block.couplings.1] {
                 let dk = self.kept_offsets[c.kept + 1] - self.kept_offsets[c.kept];
                 let w = &mut self.w[c.w_off..c.w_off + dk * s];
-                // Each row y of Y = W L⁻ᵀ solves L yᵀ = wᵀ: forward substitution on a
-                // strided row of the column-major W.
-                for r in 0..dk {
-                    for j in 0..s {
-                        let mut v = w[j * dk + r];
-                        for t in 0..j {
-                            v -= l[t * s + j] * w[t * dk + r];
-                        }
-                        w[j * dk + r] = v / l[j * s + j];
-                    }
+                // Literal sizes as in `ReducedSystem::assemble`.
+                match (dk, s) {
+                    (9, 3) => solve_right(w, l, (9, 3)),
+                    (6, 3) => solve_right(w, l, (6, 3)),
+                    (3, 2) => solve_right(w, l, (3, 2)),
+                    dims => solve_right(w, l, dims),
                 }
             }
             let z = &mut self.z[self.z_off[e]..self.z_off[e] + s];
@@ -524,6 +566,25 @@ impl Elimination {
     }
 }
 
+/// W ← W L⁻ᵀ for W of dims.0 × dims.1 (column-major) and the s × s factor L of
+/// [`cholesky_in_place`]: column j of Y = W L⁻ᵀ is (w_j − Σ_{t<j} L[j, t] y_t) / L[j, j],
+/// forward substitution a whole column at a time.
+#[inline(always)]
+fn solve_right(w: &mut [f64], l: &[f64], (dk, s): (usize, usize)) {
+    for j in 0..s {
+        let (done, rest) = w.split_at_mut(j * dk);
+        let col = &mut rest[..dk];
+        for t in 0..j {
+            let f = l[t * s + j];
+            for (v, y) in col.iter_mut().zip(&done[t * dk..(t + 1) * dk]) {
+                *v -= f * y;
+            }
+        }
+        let d = l[j * s + j];
+        col.iter_mut().for_each(|v| *v /= d);
+    }
+}
+
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
@@ -541,7 +602,7 @@ struct ReducedSystem {
     /// For every eliminated block and every pair of its couplings (a, b), b ≤ a, in the
     /// order [`assemble`](Self::assemble) visits them: the index of block (a, b)'s entry
     /// (row 0, column 0) in `s.values`, or for a diagonal block that of (0, 0) too; the next
-    /// columns follow from the column lengths (see `next_column`).
+    /// columns follow from the column lengths (see [`subtract_outer`]).
     pair_start: Vec<usize>,
 }
 
@@ -630,15 +691,6 @@ impl ReducedSystem {
         reduced
     }
 
-    /// The start (as in [`column_start`](Self::column_start)) of local column c + 1 of block
-    /// `b` from that of column c: every column of a block column holds the same rows except
-    /// that the diagonal block loses one per column, so the step is the length of column c
-    /// minus one, for diagonal and off-diagonal blocks alike.
-    fn next_column(&self, elim: &Elimination, b: usize, c: usize, start: usize) -> usize {
-        let col = elim.kept_offsets[b] + c;
-        start + self.s.col_ptr[col + 1] - self.s.col_ptr[col] - 1
-    }
-
     /// The index in `s.values` of row 0 of block `a` in local column `c` of block `b`
     /// (a ≥ b; for a = b only rows ≥ c exist).
     fn column_start(&self, elim: &Elimination, a: usize, b: usize, c: usize) -> usize {
@@ -666,6 +718,17 @@ impl ReducedSystem {
                 }
             }
         }
+        // The kernel is inlined into a function compiled for the machine's widest vectors
+        // (AVX2 where present; x86-64's baseline is SSE2), chosen at run time.
+        pulp::Arch::new().dispatch(Products {
+            reduced: self,
+            elim,
+        });
+    }
+
+    /// S −= Σ_e Y_e Y_eᵀ, the pairs in the order of `pair_start`.
+    #[inline(always)]
+    fn subtract_products(&mut self, elim: &Elimination) {
         let mut pair = 0;
         for (e, _, couplings) in elim.blocks() {
             let s = elim.eliminated[e].dim;
@@ -673,27 +736,77 @@ impl ReducedSystem {
                 let (ya, da) = elim.y(ca, s);
                 for cb in &couplings[..=x] {
                     let (yb, db) = elim.y(cb, s);
-                    let mut start = self.pair_start[pair];
+                    let start = self.pair_start[pair];
                     pair += 1;
-                    for c in 0..db {
-                        // Column c of Y_a Y_bᵀ is Σ_t Y_a[:, t] Y_b[c, t]: contiguous columns
-                        // of Y_a, only the lower triangle of a diagonal block.
-                        let first = if ca.kept == cb.kept { c } else { 0 };
-                        let dst = &mut self.s.values[start + first..start + da];
-                        for t in 0..s {
-                            let w = yb[t * db + c];
-                            let col = &ya[t * da + first..(t + 1) * da];
-                            for (d, y) in dst.iter_mut().zip(col) {
-                                *d -= y * w;
-                            }
+                    let range = elim.kept_range(cb.kept);
+                    let col_ptr = &self.s.col_ptr[range.start..=range.end];
+                    let diagonal = ca.kept == cb.kept;
+                    let values = &mut self.s.values;
+                    // Literal sizes for the blocks of bundle adjustment (9- and 6-dimensional
+                    // cameras, 3-dimensional points) and of planar landmark SLAM let the
+                    // compiler unroll and vectorise the inlined kernel: 35 % of a Ladybug
+                    // solve went to this loop with the sizes known only at run time.
+                    match (da, db, s) {
+                        (9, 9, 3) => {
+                            subtract_outer(values, start, col_ptr, ya, yb, (9, 9, 3), diagonal)
                         }
-                        if c + 1 < db {
-                            start = self.next_column(elim, cb.kept, c, start);
+                        (6, 6, 3) => {
+                            subtract_outer(values, start, col_ptr, ya, yb, (6, 6, 3), diagonal)
                         }
+                        (3, 3, 2) => {
+                            subtract_outer(values, start, col_ptr, ya, yb, (3, 3, 2), diagonal)
+                        }
+                        dims => subtract_outer(values, start, col_ptr, ya, yb, dims, diagonal),
                     }
                 }
             }
         }
+    }
+}
+
+/// [`ReducedSystem::subtract_products`] as an operation for [`pulp::Arch::dispatch`], which
+/// inlines it into code compiled for the chosen instruction set (a closure's body stays
+/// outside, compiled for the baseline).
+struct Products<'a> {
+    reduced: &'a mut ReducedSystem,
+    elim: &'a Elimination,
+}
+
+impl pulp::WithSimd for Products<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        self.reduced.subtract_products(self.elim);
+    }
+}
+
+/// `values` −= Y_a Y_bᵀ on the block of S whose column 0 starts at `start`, with Y_a of
+/// dims.0 × dims.2 and Y_b of dims.1 × dims.2 (column-major) and `col_ptr` S's column
+/// pointers of the block's columns (dims.1 + 1 of them); only the lower triangle of a
+/// `diagonal` block. Column c of the block is Σ_t Y_a[:, t] Y_b[c, t]. Every column of a block
+/// column holds the same rows except that the diagonal block loses one per column, so column
+/// c + 1 starts the length of column c minus one after column c, for diagonal and
+/// off-diagonal blocks alike.
+#[inline(always)]
+fn subtract_outer(
+    values: &mut [f64],
+    mut start: usize,
+    col_ptr: &[usize],
+    ya: &[f64],
+    yb: &[f64],
+    (da, db, s): (usize, usize, usize),
+    diagonal: bool,
+) {
+    for c in 0..db {
+        let first = if diagonal { c } else { 0 };
+        for (r, d) in values[start + first..start + da].iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for t in 0..s {
+                acc += ya[t * da + first + r] * yb[t * db + c];
+            }
+            *d -= acc;
+        }
+        start += col_ptr[c + 1] - col_ptr[c] - 1;
     }
 }
 
