@@ -1,11 +1,14 @@
 //! Pictures, as SVG or PNG: trajectories before and after optimisation, line charts (with
-//! bands) and paths coloured by a value.
+//! bands), paths coloured by a value and bundle adjustment scenes ([`plot_bal`]).
 
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+
+mod ba;
+pub use ba::{BalPlot, camera_centre_and_direction, plot_bal};
 
 /// What to draw: positions in pose order, and the loop closures as index pairs.
 #[derive(Clone, Debug, Default)]
