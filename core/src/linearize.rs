@@ -428,26 +428,18 @@ impl Structure {
         let h = &mut self.h;
         h.values.fill(0.0);
         self.gradient.fill(0.0);
-        let mut target = Target {
+        // Compiled for the machine's widest vectors, chosen at run time (see `Target`).
+        pulp::Arch::new().dispatch(Target {
             offsets: &h.block_offsets,
             col_ptr: &h.col_ptr,
             values: &mut h.values,
             gradient: &mut self.gradient,
-        };
-        for l in &self.layouts {
-            let r = &self.r_buf[l.r_off..l.r_off + l.m];
-            let j = &self.j_buf[l.j_off..l.j_off + l.m * l.n];
-            let own = &self.slots[l.slots.0..l.slots.1];
-            let pairs = &self.pairs[l.pairs.0..l.pairs.1];
-            // Literal residual dimensions (a reprojection's 2, the 3 and 6 of planar and
-            // spatial pose graphs) let the compiler unroll the inlined kernel's dot products.
-            match l.m {
-                2 => target.add(own, pairs, r, j, 2),
-                3 => target.add(own, pairs, r, j, 3),
-                6 => target.add(own, pairs, r, j, 6),
-                m => target.add(own, pairs, r, j, m),
-            }
-        }
+            layouts: &self.layouts,
+            slots: &self.slots,
+            pairs: &self.pairs,
+            r_buf: &self.r_buf,
+            j_buf: &self.j_buf,
+        });
         if let Some(jac) = &mut self.jacobian {
             let offs = &self.h.block_offsets;
             jac.residual.copy_from_slice(&self.r_buf);
@@ -478,12 +470,41 @@ impl Structure {
     }
 }
 
-/// Where [`Structure::scatter`] adds the factors' terms: H's lower triangle and the gradient.
+/// [`Structure::scatter`]'s work: the factors' layouts and linearisations, and where their
+/// terms go, H's lower triangle and the gradient. As an operation for
+/// [`pulp::Arch::dispatch`] it is inlined into code compiled for the instruction set chosen
+/// at run time (AVX2 where present; x86-64's baseline is SSE2).
 struct Target<'a> {
     offsets: &'a [usize],
     col_ptr: &'a [usize],
     values: &'a mut [f64],
     gradient: &'a mut [f64],
+    layouts: &'a [Layout],
+    slots: &'a [Slot],
+    pairs: &'a [Pair],
+    r_buf: &'a [f64],
+    j_buf: &'a [f64],
+}
+
+impl pulp::WithSimd for Target<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(mut self, _: S) {
+        for l in self.layouts {
+            let r = &self.r_buf[l.r_off..l.r_off + l.m];
+            let j = &self.j_buf[l.j_off..l.j_off + l.m * l.n];
+            let own = &self.slots[l.slots.0..l.slots.1];
+            let pairs = &self.pairs[l.pairs.0..l.pairs.1];
+            // Literal residual dimensions (a reprojection's 2, the 3 and 6 of planar and
+            // spatial pose graphs) let the compiler unroll the inlined kernel's dot products.
+            match l.m {
+                2 => self.add(own, pairs, r, j, 2),
+                3 => self.add(own, pairs, r, j, 3),
+                6 => self.add(own, pairs, r, j, 6),
+                m => self.add(own, pairs, r, j, m),
+            }
+        }
+    }
 }
 
 impl Target<'_> {

@@ -204,7 +204,8 @@ fn points_named_by_key() {
     let mut problem = build_problem(&start, BaLoss::Huber(1.0)).unwrap();
     let keys: Vec<_> = (0..30).map(point_key).collect();
     let blocks = problem.block_indices(&keys).unwrap();
-    assert_eq!(blocks, (4..34).collect::<Vec<_>>());
+    // The points come first in the problem (see `build_problem`).
+    assert_eq!(blocks, (0..30).collect::<Vec<_>>());
     let summary = LevenbergMarquardt::default()
         .with_linear_solver(Box::new(SparseSchur::new(SchurOrdering::Blocks(blocks))))
         .optimize(&mut problem)

@@ -9,7 +9,7 @@ use sextant_core::linear::LinearSolverKind;
 use sextant_core::{OptimizerKind, OptimizerSpec};
 use sextant_slam::corrupt::{CorruptOptions, OutlierInformation, OutlierMode, corrupt};
 use sextant_slam::init::Initialization;
-use sextant_slam::io::{Loaded, ReadOptions, read_graph};
+use sextant_slam::io::{Format, Loaded, ReadOptions, parse_graph, read_graph};
 use sextant_slam::pipeline::{Job, Report, run};
 use sextant_slam::robust::RobustMethod;
 
@@ -74,6 +74,116 @@ fn every_optimizer_and_solver_reaches_the_optimum() {
     let best = results.iter().map(|r| r.1).fold(f64::INFINITY, f64::min);
     for (what, c) in results {
         assert!(c <= best * 1.001, "{what:?}: χ² {c} vs {best}");
+    }
+}
+
+/// A planar landmark graph in g2o text: 40 poses on a gentle curve with odometry, 60
+/// landmarks on both sides, each seen from the poses within 4 m, measurements off the truth
+/// by a deterministic few centimetres, and a start drifted from the truth.
+fn landmark_graph() -> String {
+    let pose = |i: usize| {
+        let t = i as f64;
+        (t, 0.2 * (0.1 * t).sin(), 0.02 * (0.1 * t).cos())
+    };
+    let landmark = |j: usize| {
+        let side = if j % 2 == 0 { 2.0 } else { -2.5 };
+        (0.65 * j as f64, side + 0.3 * (j as f64).sin())
+    };
+    let wiggle = |k: usize| 0.03 * ((k * 7919 % 1000) as f64 / 500.0 - 1.0);
+    let mut text = String::new();
+    for i in 0..40 {
+        let (x, y, th) = pose(i);
+        let drift = 0.01 * i as f64;
+        text += &format!(
+            "VERTEX_SE2 {i} {} {} {}\n",
+            x + drift,
+            y - drift,
+            th + 0.1 * drift
+        );
+    }
+    for j in 0..60 {
+        let (x, y) = landmark(j);
+        text += &format!("VERTEX_XY {} {} {}\n", 100 + j, x + 0.3, y - 0.2);
+    }
+    text += "FIX 0\n";
+    let relative = |from: (f64, f64, f64), x: f64, y: f64| {
+        let (dx, dy) = (x - from.0, y - from.1);
+        let (c, s) = (from.2.cos(), from.2.sin());
+        (c * dx + s * dy, -s * dx + c * dy)
+    };
+    for i in 0..39 {
+        let (a, b) = (pose(i), pose(i + 1));
+        let (dx, dy) = relative(a, b.0, b.1);
+        let dth = b.2 - a.2;
+        text += &format!(
+            "EDGE_SE2 {i} {} {} {} {} 100 0 0 100 0 400\n",
+            i + 1,
+            dx + wiggle(i),
+            dy - wiggle(i + 1),
+            dth + 0.1 * wiggle(i + 2)
+        );
+    }
+    let mut k = 0;
+    for i in 0..40 {
+        for j in 0..60 {
+            let (lx, ly) = landmark(j);
+            if (lx - pose(i).0).abs() > 4.0 {
+                continue;
+            }
+            let (mx, my) = relative(pose(i), lx, ly);
+            k += 1;
+            text += &format!(
+                "EDGE_SE2_XY {i} {} {} {} 25 0 25\n",
+                100 + j,
+                mx + wiggle(k),
+                my + wiggle(k + 1)
+            );
+        }
+    }
+    text
+}
+
+/// Landmark SLAM through the Schur solvers: with the landmarks eliminated, every Schur solver
+/// reaches the χ² of plain sparse Cholesky on the whole system.
+#[test]
+fn schur_solvers_eliminate_the_landmarks_of_a_planar_graph() {
+    let loaded = parse_graph(
+        &landmark_graph(),
+        "landmarks.g2o",
+        Format::G2o,
+        &ReadOptions::default(),
+    )
+    .unwrap();
+    let solve = |linear_solver| {
+        let job = Job {
+            optimizer: OptimizerSpec {
+                linear_solver,
+                ..OptimizerSpec::default()
+            },
+            ..Job::default()
+        };
+        run(&loaded, "landmarks", &job, None).unwrap().report
+    };
+    let reference = solve(LinearSolverKind::Cholesky);
+    assert_eq!(reference.variables, 100);
+    assert!(
+        reference.final_chi2 < 0.05 * reference.initial_chi2,
+        "{reference:?}"
+    );
+    for (kind, name) in [
+        (LinearSolverKind::DenseSchur, "dense-schur"),
+        (LinearSolverKind::SparseSchur, "sparse-schur"),
+        (LinearSolverKind::IterativeSchur, "iterative-schur"),
+    ] {
+        let report = solve(kind);
+        assert_eq!(report.linear_solver, name);
+        let rel = (report.final_chi2 - reference.final_chi2).abs() / reference.final_chi2;
+        assert!(
+            rel < 1e-6,
+            "{name}: χ² {} against {}",
+            report.final_chi2,
+            reference.final_chi2
+        );
     }
 }
 

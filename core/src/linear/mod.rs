@@ -20,8 +20,9 @@ pub use pcg::ConjugateGradient;
 pub use qr::SparseQr;
 pub use schur::{DenseSchur, IterativeSchur, SchurOrdering, SparseSchur};
 
-/// The general-purpose solvers by name, for programs that let the user choose (the Schur
-/// solvers need the problem's elimination blocks and are built from them).
+/// The solvers by name, for programs that let the user choose. The Schur solvers eliminate
+/// by [`SchurOrdering::Auto`] (landmarks next to poses, points next to cameras); a program
+/// that names the blocks builds them itself.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum LinearSolverKind {
     /// [`SparseCholesky`] with AMD (the default).
@@ -35,6 +36,12 @@ pub enum LinearSolverKind {
     Dense,
     /// [`ConjugateGradient`].
     Pcg,
+    /// [`DenseSchur`].
+    DenseSchur,
+    /// [`SparseSchur`].
+    SparseSchur,
+    /// [`IterativeSchur`].
+    IterativeSchur,
 }
 
 impl LinearSolverKind {
@@ -51,6 +58,9 @@ impl LinearSolverKind {
             Self::Qr => Box::new(SparseQr::default()),
             Self::Dense => Box::new(DenseCholesky::default()),
             Self::Pcg => Box::new(ConjugateGradient::default()),
+            Self::DenseSchur => Box::new(DenseSchur::default()),
+            Self::SparseSchur => Box::new(SparseSchur::default()),
+            Self::IterativeSchur => Box::new(IterativeSchur::default()),
         }
     }
 }

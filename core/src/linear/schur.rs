@@ -345,6 +345,7 @@ impl Numbering {
                 }
             }
         }
+        runs.shrink_to_fit();
         (runs, kept_entries)
     }
 }

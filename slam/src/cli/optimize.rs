@@ -36,6 +36,9 @@ enum SolverArg {
     Qr,
     Dense,
     Pcg,
+    DenseSchur,
+    SparseSchur,
+    IterativeSchur,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -62,7 +65,7 @@ pub struct OptimizeArgs {
     /// The optimiser.
     #[arg(long, value_enum, default_value = "lm")]
     optimizer: OptimizerArg,
-    /// The linear solver.
+    /// The linear solver. The Schur ones eliminate the landmarks first.
     #[arg(long, value_enum, default_value = "cholesky")]
     linear_solver: SolverArg,
     /// The error convention the information matrices are read in: g2o's own errors (what g2o
@@ -136,6 +139,9 @@ impl OptimizeArgs {
                     SolverArg::Qr => LinearSolverKind::Qr,
                     SolverArg::Dense => LinearSolverKind::Dense,
                     SolverArg::Pcg => LinearSolverKind::Pcg,
+                    SolverArg::DenseSchur => LinearSolverKind::DenseSchur,
+                    SolverArg::SparseSchur => LinearSolverKind::SparseSchur,
+                    SolverArg::IterativeSchur => LinearSolverKind::IterativeSchur,
                 },
                 options: Options {
                     max_iterations: self.max_iterations,
