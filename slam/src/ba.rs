@@ -358,6 +358,58 @@ impl Default for SyntheticBa {
     }
 }
 
+impl SyntheticBa {
+    /// Checks that the problem can be made and solved: at least two cameras and one point,
+    /// each point seen by at least two cameras (one view leaves its depth free) and by no more
+    /// than there are, a radius that keeps the cube [−1, 1]³ (half-diagonal √3) in front of
+    /// every camera, and a positive finite focal length. [`synthetic_bal`] itself clamps what
+    /// it is given instead.
+    ///
+    /// # Errors
+    /// [`SlamError::InvalidOption`] naming the field as `sextant generate bal` names it.
+    pub fn validate(&self) -> Result<(), SlamError> {
+        let invalid = |option: &'static str, value: String, reason: &str| {
+            Err(SlamError::InvalidOption {
+                option,
+                value,
+                reason: reason.into(),
+            })
+        };
+        if self.cameras < 2 {
+            return invalid(
+                "--cameras",
+                self.cameras.to_string(),
+                "bundle adjustment needs at least two cameras",
+            );
+        }
+        if self.points == 0 {
+            return invalid("--points", "0".into(), "a problem needs at least one point");
+        }
+        if self.views_per_point < 2 || self.views_per_point > self.cameras {
+            let reason = format!(
+                "each point needs at least two views (one leaves its depth free) and at most \
+                 one per camera ({})",
+                self.cameras
+            );
+            return invalid(
+                "--views-per-point",
+                self.views_per_point.to_string(),
+                &reason,
+            );
+        }
+        if !(self.radius > 3f64.sqrt() && self.radius.is_finite()) {
+            let reason = "the cameras' circle must be finite and hold the cube [-1, 1]^3 \
+                          (radius > sqrt 3)";
+            return invalid("radius", self.radius.to_string(), reason);
+        }
+        if !(self.focal > 0.0 && self.focal.is_finite()) {
+            let reason = "the focal length must be positive and finite";
+            return invalid("focal", self.focal.to_string(), reason);
+        }
+        Ok(())
+    }
+}
+
 /// A synthetic bundle adjustment problem: returns the perturbed start (with the noisy
 /// observations) and the truth (with the same observations). Camera i sits at angle
 /// 2πi/n on a circle of `radius` in the xy plane, at height 0.3 sin(3·2πi/n) so the cameras

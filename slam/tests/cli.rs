@@ -7,7 +7,9 @@ use std::path::Path;
 use std::process::Output;
 
 use sextant_manifolds::Manifold;
+use sextant_slam::ba::{SyntheticBa, reprojection_error, synthetic_bal};
 use sextant_slam::graph::Vertex;
+use sextant_slam::io::bal::read_bal;
 use sextant_slam::io::{ReadOptions, read_graph};
 use sextant_slam::posegraph::{ErrorConvention, chi2};
 use sextant_slam::synthetic::{GridOptions, ManhattanOptions, grid, manhattan};
@@ -294,4 +296,85 @@ fn generate_writes_the_library_grid_and_its_truth() {
     assert!(!o.status.success());
     assert!(text(&o.stderr).contains("--poses"), "{}", text(&o.stderr));
     assert!(!none.exists());
+}
+
+#[test]
+fn generate_bal_writes_the_library_problem_and_its_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, gt) = (dir.path().join("ba.bal"), dir.path().join("truth.bal"));
+    let (o, g) = (out.to_str().unwrap(), gt.to_str().unwrap());
+    let o = sextant(&[
+        "generate",
+        "bal",
+        "--cameras",
+        "7",
+        "--points",
+        "40",
+        "--views-per-point",
+        "3",
+        "--seed",
+        "5",
+        "-o",
+        o,
+        "--ground-truth",
+        g,
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let (start, truth) = synthetic_bal(&SyntheticBa {
+        cameras: 7,
+        points: 40,
+        views_per_point: 3,
+        seed: 5,
+        ..SyntheticBa::default()
+    });
+    let (written, written_truth) = (read_bal(&out).unwrap(), read_bal(&gt).unwrap());
+    assert_eq!(written.cameras.len(), 7);
+    assert_eq!(written.points.len(), 40);
+    assert_eq!(written.observations.len(), 120);
+    // 17 significant digits: the files hold the library's problem exactly
+    assert_eq!(written, start);
+    assert_eq!(written_truth, truth);
+    // the start is perturbed, the truth is not: its error is the pixel noise alone
+    let (_, start_rms) = reprojection_error(&written);
+    let (_, truth_rms) = reprojection_error(&written_truth);
+    assert!(
+        truth_rms < 1.0 && start_rms > 2.0 * truth_rms,
+        "{start_rms} {truth_rms}"
+    );
+    // Bad sizes are refused by name, and nothing is written.
+    let none = dir.path().join("none.bal");
+    let n = none.to_str().unwrap();
+    for (bad, option) in [
+        (["--cameras", "0", "--points", "10"], "--cameras"),
+        (["--cameras", "3", "--points", "0"], "--points"),
+    ] {
+        let o = sextant(&[&["generate", "bal"][..], &bad, &["-o", n]].concat());
+        assert!(!o.status.success());
+        assert!(text(&o.stderr).contains(option), "{}", text(&o.stderr));
+        assert!(!none.exists());
+    }
+    for views in ["1", "4"] {
+        let o = sextant(&[
+            "generate",
+            "bal",
+            "--cameras",
+            "3",
+            "--points",
+            "10",
+            "--views-per-point",
+            views,
+            "-o",
+            n,
+        ]);
+        assert!(!o.status.success());
+        assert!(
+            text(&o.stderr).contains("--views-per-point"),
+            "{}",
+            text(&o.stderr)
+        );
+        assert!(!none.exists());
+    }
+    let o = sextant(&["generate", "bal", "--points", "10", "-o", n]);
+    assert!(!o.status.success());
+    assert!(text(&o.stderr).contains("--cameras") && !none.exists());
 }

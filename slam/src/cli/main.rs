@@ -34,7 +34,8 @@ enum Command {
     /// Add outlier loop closures as Vertigo's generateDataset.py does, and list them in
     /// OUTPUT.outliers.
     Corrupt(tools::CorruptArgs),
-    /// Write a simulated pose graph (a grid, a Manhattan world or a car route) and its truth.
+    /// Write a simulated pose graph (a grid, a Manhattan world or a car route) or bundle
+    /// adjustment problem (BAL), and its truth.
     Generate(tools::GenerateArgs),
     /// Simulate a calibration data set (raw sensor streams and ground truth).
     Simulate(calibrate::SimulateArgs),

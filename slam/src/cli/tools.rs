@@ -4,11 +4,13 @@ use std::path::PathBuf;
 
 use clap::ValueEnum;
 use sextant_slam::SlamError;
+use sextant_slam::ba::{SyntheticBa, synthetic_bal};
 use sextant_slam::corrupt::{
     CorruptOptions, DEFAULT_GROUP_SIZE, OutlierInformation, OutlierMode, corrupt, outliers_path,
     write_outliers,
 };
 use sextant_slam::graph::{PoseGraph, Vertex};
+use sextant_slam::io::bal::write_bal;
 use sextant_slam::io::{self, ReadOptions};
 use sextant_slam::metrics::{Alignment, TrajectoryErrors, evaluate, matched};
 use sextant_slam::pipeline::graph_format;
@@ -184,6 +186,9 @@ enum WorldArg {
     Manhattan,
     /// A KITTI-like car route: edges only, metres of drift, few strong loop closures.
     CarRoute,
+    /// A bundle adjustment problem in BAL: cameras on a circle looking at points in a
+    /// cube, noisy observations, a perturbed start (`sextant_slam::ba::synthetic_bal`).
+    Bal,
 }
 
 #[derive(clap::Args)]
@@ -191,9 +196,18 @@ pub struct GenerateArgs {
     /// The kind of world.
     #[arg(value_enum)]
     world: WorldArg,
-    /// Number of poses.
+    /// Number of poses (pose graphs).
     #[arg(long, default_value_t = 10_000)]
     poses: usize,
+    /// Number of cameras (bal).
+    #[arg(long, required_if_eq("world", "bal"))]
+    cameras: Option<usize>,
+    /// Number of points (bal).
+    #[arg(long, required_if_eq("world", "bal"))]
+    points: Option<usize>,
+    /// The cameras that see each point, consecutive on the circle (bal).
+    #[arg(long, default_value_t = SyntheticBa::default().views_per_point)]
+    views_per_point: usize,
     /// A 3D grid of SE(3) poses (grid only).
     #[arg(long)]
     three_d: bool,
@@ -203,24 +217,26 @@ pub struct GenerateArgs {
     /// The seed of the noise (the same seed gives the same file).
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Where to write the graph (g2o; TORO for .graph).
+    /// Where to write the graph (g2o; TORO for .graph), or the BAL problem's start.
     #[arg(short, long)]
     output: PathBuf,
-    /// Where to write the true poses, as a graph of vertices only.
+    /// Where to write the true poses, as a graph of vertices only; for bal, the true cameras
+    /// and points with the same observations.
     #[arg(long)]
     ground_truth: Option<PathBuf>,
 }
 
 /// Runs `sextant generate`.
 pub fn generate_command(args: GenerateArgs) -> Result<(), SlamError> {
-    if args.poses == 0 {
-        return Err(SlamError::InvalidOption {
-            option: "--poses",
-            value: "0".into(),
-            reason: "a graph needs at least one pose".into(),
-        });
-    }
     let (graph, truth) = match args.world {
+        WorldArg::Bal => return generate_bal(&args),
+        _ if args.poses == 0 => {
+            return Err(SlamError::InvalidOption {
+                option: "--poses",
+                value: "0".into(),
+                reason: "a graph needs at least one pose".into(),
+            });
+        }
         WorldArg::Grid => grid(&GridOptions {
             poses: args.poses,
             three_d: args.three_d,
@@ -251,6 +267,31 @@ pub fn generate_command(args: GenerateArgs) -> Result<(), SlamError> {
         args.output.display(),
         args.poses,
         graph.edges.len()
+    );
+    Ok(())
+}
+
+/// `sextant generate bal`: the start to `--output`, the truth to `--ground-truth`.
+fn generate_bal(args: &GenerateArgs) -> Result<(), SlamError> {
+    let options = SyntheticBa {
+        cameras: args.cameras.unwrap_or_default(),
+        points: args.points.unwrap_or_default(),
+        views_per_point: args.views_per_point,
+        seed: args.seed,
+        ..SyntheticBa::default()
+    };
+    options.validate()?;
+    let (start, truth) = synthetic_bal(&options);
+    write_bal(&start, &args.output)?;
+    if let Some(path) = &args.ground_truth {
+        write_bal(&truth, path)?;
+    }
+    eprintln!(
+        "wrote {} ({} cameras, {} points, {} observations)",
+        args.output.display(),
+        start.cameras.len(),
+        start.points.len(),
+        start.observations.len()
     );
     Ok(())
 }
