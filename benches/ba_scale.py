@@ -3,16 +3,23 @@
 
     cargo build --release -p sextant-slam --bin sextant      # the sextant binary
     python3 benches/ba_scale.py [--max-observations 1000000]
-        [--solvers iterative-schur,sparse-schur] [--max-iterations 50] [--threads 1]
+        [--solvers iterative-schur,sparse-schur] [--sparse-max-observations 300000]
+        [--view-arc 90] [--max-iterations 50] [--threads 1] [--timeout 1800]
         [--keep DIR] [--json-out ba_scale.json] [--sextant target/release/sextant]
 
 For each size it writes a problem with `sextant generate bal --cameras C --points P
---views-per-point 4` (C cameras on a circle of radius 6 looking at P points uniform in the cube
-[-1, 1]^3, each point seen by 4 consecutive cameras, pixel noise of 0.5 px, a perturbed
-start; `sextant_slam::ba::synthetic_bal`): 10, 30, 100, 300 and 1000 cameras with 2500 to
-250000 points, so 10k, 30k, 100k, 300k and 1M observations. It then runs, one at a time,
+--views-per-point 4 --view-arc 90` (C cameras on a circle of radius 6 looking at P points
+uniform in the cube [-1, 1]^3, each point seen by 4 cameras drawn at random from a quarter of
+the circle, pixel noise of 0.5 px, a perturbed start; `sextant_slam::ba::synthetic_bal`): 10,
+30, 100, 300 and 1000 cameras with 2500 to 250000 points, so 10k, 30k, 100k, 300k and 1M
+observations. The fixed arc keeps each point's baseline, and the conditioning, the same at
+every size; `--view-arc 0` takes consecutive cameras instead, whose baselines shrink as
+1/cameras and whose camera graph is a chain, so the conjugate-gradient steps of
+iterative-schur grow with the size. It then runs, one at a time,
 `sextant ba FILE --linear-solver S --threads 1 --max-iterations N --json` for each solver S
-under `/usr/bin/time -f %M` (peak RSS). Nothing else should run on the machine. The table
+under `/usr/bin/time -f %M` (peak RSS); sparse-schur only up to --sparse-max-observations, as
+its reduced camera system fills in (a quarter circle links each camera to about half the
+others). Nothing else should run on the machine. The table
 gives the iterations, the final RMS reprojection error (the truth's is the pixel noise, about
 0.5 px), the optimiser's seconds (`solve_seconds`), the whole program's, its peak memory, and
 the solve time per observation and iteration: with a fixed number of conjugate-gradient steps
@@ -50,6 +57,10 @@ def main():
                     help="run only the sizes with at most this many observations")
     ap.add_argument("--solvers", default="iterative-schur,sparse-schur",
                     help="comma-separated `sextant ba --linear-solver` values")
+    ap.add_argument("--sparse-max-observations", type=int, default=300_000,
+                    help="run sparse-schur only on the sizes with at most this many observations")
+    ap.add_argument("--view-arc", type=float, default=90.0,
+                    help="degrees of the circle a point's cameras spread over (0: consecutive)")
     ap.add_argument("--max-iterations", type=int, default=50)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=1)
@@ -72,6 +83,12 @@ def main():
     rows = []
     for solver in args.solvers.split(","):
         for cameras in sizes:
+            observations = cameras * POINTS_PER_CAMERA * VIEWS
+            if solver == "sparse-schur" and observations > args.sparse_max_observations:
+                rows.append({"solver": solver, "cameras": cameras, "record": None,
+                             "peak_rss_mb": None, "error": "skipped (--sparse-max-observations "
+                             f"{args.sparse_max_observations})"})
+                continue
             path = problem(args, folder, cameras)
             cmd = [args.sextant, "ba", path, "--linear-solver", solver, "--threads", args.threads,
                    "--max-iterations", args.max_iterations, "--json"]
@@ -85,6 +102,7 @@ def main():
     print()
     for solver in args.solvers.split(","):
         print(growth(solver, [r for r in rows if r["solver"] == solver and not r["error"]]))
+        print()
     if args.json_out:
         args.json_out.write_text(json.dumps(rows, indent=1))
 
@@ -92,10 +110,11 @@ def main():
 def problem(args, folder, cameras):
     """The BAL file of `cameras` cameras, generated unless it is there (--keep)."""
     points = cameras * POINTS_PER_CAMERA
-    path = folder / f"synthetic_{cameras}_{points}_{VIEWS}_{args.seed}.bal"
+    path = folder / f"synthetic_{cameras}_{points}_{VIEWS}_{args.view_arc:g}_{args.seed}.bal"
     if not path.exists():
         cmd = [args.sextant, "generate", "bal", "--cameras", cameras, "--points", points,
-               "--views-per-point", VIEWS, "--seed", args.seed, "-o", path]
+               "--views-per-point", VIEWS, "--view-arc", args.view_arc, "--seed", args.seed,
+               "-o", path]
         subprocess.run(list(map(str, cmd)), check=True, capture_output=True)
     return path
 

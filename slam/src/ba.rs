@@ -323,8 +323,16 @@ pub struct SyntheticBa {
     pub cameras: usize,
     /// Points, uniform in the cube [−1, 1]³.
     pub points: usize,
-    /// Cameras that see each point: consecutive ones on the circle from a random start.
+    /// Cameras that see each point, from a random start on the circle: consecutive ones, or
+    /// drawn from an arc (`view_arc`).
     pub views_per_point: usize,
+    /// The arc of the circle (radians) over which each point's cameras spread: they are
+    /// `views_per_point` distinct cameras at random among the consecutive ones that span it.
+    /// 0, the default, or an arc of no more cameras than `views_per_point`, takes consecutive
+    /// cameras. With consecutive views a point's baseline shrinks as 1/cameras and the camera
+    /// graph is a chain, so the problem grows worse conditioned with its size; a fixed arc
+    /// keeps both the same at any size (for scale benchmarks).
+    pub view_arc: f64,
     /// The circle's radius.
     pub radius: f64,
     /// The cameras' focal length f in pixels (k1 = −0.02, k2 = 0.001 for all).
@@ -347,6 +355,7 @@ impl Default for SyntheticBa {
             cameras: 10,
             points: 300,
             views_per_point: 4,
+            view_arc: 0.0,
             radius: 6.0,
             focal: 500.0,
             pixel_sigma: 0.5,
@@ -361,7 +370,7 @@ impl Default for SyntheticBa {
 impl SyntheticBa {
     /// Checks that the problem can be made and solved: at least two cameras and one point,
     /// each point seen by at least two cameras (one view leaves its depth free) and by no more
-    /// than there are, a radius that keeps the cube [−1, 1]³ (half-diagonal √3) in front of
+    /// than there are, a view arc from 0 to 2π, a radius that keeps the cube [−1, 1]³ (half-diagonal √3) in front of
     /// every camera, and a positive finite focal length. [`synthetic_bal`] itself clamps what
     /// it is given instead.
     ///
@@ -397,6 +406,10 @@ impl SyntheticBa {
                 &reason,
             );
         }
+        if !(0.0..=std::f64::consts::TAU).contains(&self.view_arc) {
+            let reason = "the arc of a point's views is from 0 to 360 degrees";
+            return invalid("--view-arc", self.view_arc.to_degrees().to_string(), reason);
+        }
         if !(self.radius > 3f64.sqrt() && self.radius.is_finite()) {
             let reason = "the cameras' circle must be finite and hold the cube [-1, 1]^3 \
                           (radius > sqrt 3)";
@@ -417,42 +430,33 @@ impl SyntheticBa {
 pub fn synthetic_bal(options: &SyntheticBa) -> (BalProblem, BalProblem) {
     let mut rng = StdRng::seed_from_u64(options.seed);
     let n = options.cameras.max(1);
-    let mut truth = BalProblem::default();
-    for i in 0..n {
-        let angle = std::f64::consts::TAU * i as f64 / n as f64;
-        let centre = Vector3::new(
-            options.radius * angle.cos(),
-            options.radius * angle.sin(),
-            0.3 * (3.0 * angle).sin(),
-        );
-        let z = centre.normalize();
-        let x = Vector3::z().cross(&z).normalize();
-        let y = z.cross(&x);
-        let world_to_camera = Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]);
-        let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
-            world_to_camera,
-        ));
-        let omega = So3::from_unit_quaternion(q).log();
-        let t = -(world_to_camera * centre);
-        truth.cameras.push(SnavelyCamera::from([
-            omega.x,
-            omega.y,
-            omega.z,
-            t.x,
-            t.y,
-            t.z,
-            options.focal,
-            -0.02,
-            0.001,
-        ]));
-    }
+    let mut truth = BalProblem {
+        cameras: (0..n).map(|i| circle_camera(options, i, n)).collect(),
+        points: Vec::with_capacity(options.points),
+        observations: Vec::with_capacity(options.points * options.views_per_point),
+    };
     let pixel = normal(options.pixel_sigma);
     let views = options.views_per_point.clamp(1, n);
+    // the cameras the arc spans; the rounding is why an arc of a few cameras is consecutive
+    let window = if options.view_arc.is_finite() && options.view_arc > 0.0 {
+        let arc = options.view_arc.min(std::f64::consts::TAU);
+        ((n as f64 * arc / std::f64::consts::TAU).round() as usize).clamp(views, n)
+    } else {
+        views
+    };
+    let mut offsets = Vec::with_capacity(views);
     for j in 0..options.points {
         let point = Vector3::from_fn(|_, _| 2.0 * rng.random::<f64>() - 1.0);
         truth.points.push(point);
         let first = rng.random_range(0..n);
-        for v in 0..views {
+        offsets.clear();
+        if window > views {
+            offsets.extend(rand::seq::index::sample(&mut rng, window, views));
+            offsets.sort_unstable();
+        } else {
+            offsets.extend(0..views);
+        }
+        for &v in &offsets {
             let camera = (first + v) % n;
             let projected =
                 Snavely::new(Vector2::zeros()).residual::<f64>((truth.cameras[camera], point));
@@ -481,6 +485,35 @@ pub fn synthetic_bal(options: &SyntheticBa) -> (BalProblem, BalProblem) {
         }
     }
     (start, truth)
+}
+
+/// Camera `i` of `n` of [`synthetic_bal`]: at angle 2πi/n on the circle, looking at the origin.
+fn circle_camera(options: &SyntheticBa, i: usize, n: usize) -> SnavelyCamera {
+    let angle = std::f64::consts::TAU * i as f64 / n as f64;
+    let centre = Vector3::new(
+        options.radius * angle.cos(),
+        options.radius * angle.sin(),
+        0.3 * (3.0 * angle).sin(),
+    );
+    let z = centre.normalize();
+    let x = Vector3::z().cross(&z).normalize();
+    let y = z.cross(&x);
+    let world_to_camera = Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]);
+    let q =
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(world_to_camera));
+    let omega = So3::from_unit_quaternion(q).log();
+    let t = -(world_to_camera * centre);
+    SnavelyCamera::from([
+        omega.x,
+        omega.y,
+        omega.z,
+        t.x,
+        t.y,
+        t.z,
+        options.focal,
+        -0.02,
+        0.001,
+    ])
 }
 
 /// N(0, σ²); a σ that is negative counts by its size, one that is not finite as 0.

@@ -312,6 +312,8 @@ fn generate_bal_writes_the_library_problem_and_its_truth() {
         "40",
         "--views-per-point",
         "3",
+        "--view-arc",
+        "200",
         "--seed",
         "5",
         "-o",
@@ -324,6 +326,7 @@ fn generate_bal_writes_the_library_problem_and_its_truth() {
         cameras: 7,
         points: 40,
         views_per_point: 3,
+        view_arc: 200f64.to_radians(),
         seed: 5,
         ..SyntheticBa::default()
     });
@@ -345,10 +348,14 @@ fn generate_bal_writes_the_library_problem_and_its_truth() {
     let none = dir.path().join("none.bal");
     let n = none.to_str().unwrap();
     for (bad, option) in [
-        (["--cameras", "0", "--points", "10"], "--cameras"),
-        (["--cameras", "3", "--points", "0"], "--points"),
+        (&["--cameras", "0", "--points", "10"][..], "--cameras"),
+        (&["--cameras", "3", "--points", "0"], "--points"),
+        (
+            &["--cameras", "5", "--points", "3", "--view-arc", "400"],
+            "--view-arc",
+        ),
     ] {
-        let o = sextant(&[&["generate", "bal"][..], &bad, &["-o", n]].concat());
+        let o = sextant(&[&["generate", "bal"][..], bad, &["-o", n]].concat());
         assert!(!o.status.success());
         assert!(text(&o.stderr).contains(option), "{}", text(&o.stderr));
         assert!(!none.exists());

@@ -205,9 +205,14 @@ pub struct GenerateArgs {
     /// Number of points (bal).
     #[arg(long, required_if_eq("world", "bal"))]
     points: Option<usize>,
-    /// The cameras that see each point, consecutive on the circle (bal).
+    /// The cameras that see each point (bal).
     #[arg(long, default_value_t = SyntheticBa::default().views_per_point)]
     views_per_point: usize,
+    /// The arc, in degrees, over which each point's cameras spread, drawn at random within
+    /// it (bal; 0: consecutive cameras). A fixed arc keeps a point's baseline the same at any
+    /// number of cameras.
+    #[arg(long, default_value_t = 0.0)]
+    view_arc: f64,
     /// A 3D grid of SE(3) poses (grid only).
     #[arg(long)]
     three_d: bool,
@@ -277,6 +282,7 @@ fn generate_bal(args: &GenerateArgs) -> Result<(), SlamError> {
         cameras: args.cameras.unwrap_or_default(),
         points: args.points.unwrap_or_default(),
         views_per_point: args.views_per_point,
+        view_arc: args.view_arc.to_radians(),
         seed: args.seed,
         ..SyntheticBa::default()
     };
