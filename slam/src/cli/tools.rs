@@ -211,7 +211,7 @@ pub struct GenerateArgs {
     /// The arc, in degrees, over which each point's cameras spread, drawn at random within
     /// it (bal; 0: consecutive cameras). A fixed arc keeps a point's baseline the same at any
     /// number of cameras.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_name = "DEGREES")]
     view_arc: f64,
     /// A 3D grid of SE(3) poses (grid only).
     #[arg(long)]
