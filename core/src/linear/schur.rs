@@ -55,6 +55,10 @@ struct Eliminated {
     c_off: usize,
     /// Its couplings: `couplings[first..last]`, sorted by kept block.
     couplings: (usize, usize),
+    /// Its part of `w` (its couplings' blocks one after the other), also when `w` is not kept.
+    w_range: (usize, usize),
+    /// Its runs of W: `w_runs[first..last]`.
+    w_runs: (usize, usize),
 }
 
 /// A block of W: the entries between a kept block and an eliminated one.
@@ -66,20 +70,21 @@ struct Coupling {
     w_off: usize,
 }
 
-/// `len` entries of H's values from `src` on, copied to `c` (when `to_c`) or `w` from `dst` on.
+/// `len` entries of H's values from `src` on, that go to `c` or `w` from `dst` on, of the
+/// eliminated block `owner`.
 #[derive(Clone, Copy, Debug)]
 struct Run {
     src: usize,
     dst: usize,
     len: usize,
-    to_c: bool,
+    owner: usize,
 }
 
-/// Appends entry `src` of H's values, bound for slot `dst` of `c` or `w`, to `runs`: it
-/// extends the last run when it follows it in both.
-fn push_entry(runs: &mut Vec<Run>, src: usize, dst: usize, to_c: bool) {
+/// Appends entry `src` of H's values, bound for slot `dst` of eliminated block `owner`'s
+/// part of `c` or `w`, to `runs`: it extends the last run when it follows it in both.
+fn push_entry(runs: &mut Vec<Run>, src: usize, dst: usize, owner: usize) {
     if let Some(last) = runs.last_mut()
-        && last.to_c == to_c
+        && last.owner == owner
         && last.src + last.len == src
         && last.dst + last.len == dst
     {
@@ -90,7 +95,7 @@ fn push_entry(runs: &mut Vec<Run>, src: usize, dst: usize, to_c: bool) {
         src,
         dst,
         len: 1,
-        to_c,
+        owner,
     });
 }
 
@@ -109,17 +114,24 @@ struct Elimination {
     couplings: Vec<Coupling>,
     /// The length of H's values the pattern was analysed for.
     h_len: usize,
-    /// Where the entries of C and W sit in H: runs of entries consecutive in H's values and
-    /// in `c` or `w` alike. A point's column in H holds its rows of C and then one run per
-    /// camera that sees it, so the runs are ten times fewer than the entries.
-    runs: Vec<Run>,
+    /// Where the entries of C sit in H: runs of entries consecutive in H's values and in `c`
+    /// alike.
+    c_runs: Vec<Run>,
+    /// The same for W, sorted by their place in `w` (so each eliminated block's are
+    /// together). A point's column in H holds its rows of C and then one run per camera that
+    /// sees it, so the runs are ten times fewer than the entries.
+    w_runs: Vec<Run>,
     /// Whether the runs fill every entry of `c` and `w`, so nothing needs zeroing first.
     runs_cover: bool,
+    /// Whether `w` keeps every Y block between solves (for the products of conjugate
+    /// gradients) or each block's Y is made from H when used (no copy of W: the explicit
+    /// solvers use each Y a few times, and W is the largest part of a bundle adjustment's H).
+    keep_y: bool,
     /// The entries of A: (reduced row, reduced column, index in H's values), row ≥ column.
     kept_entries: Vec<(usize, usize, usize)>,
     /// The eliminated blocks' C, then their Cholesky factors L.
     c: Vec<f64>,
-    /// The couplings' W, then Y = W L⁻ᵀ.
+    /// Y = W L⁻ᵀ of every coupling when `keep_y`, else empty.
     w: Vec<f64>,
     /// L⁻¹ b_z of the current solve, the eliminated blocks one after the other.
     z: Vec<f64>,
@@ -248,6 +260,8 @@ impl Numbering {
                     dim,
                     c_off: out.c_len,
                     couplings: (0, 0),
+                    w_range: (0, 0),
+                    w_runs: (0, 0),
                 });
                 out.c_len += dim * dim;
             } else {
@@ -305,6 +319,7 @@ impl Numbering {
                 k += 1;
             }
             block.couplings = (first, couplings.len());
+            block.w_range = (couplings.get(first).map_or(w_len, |c| c.w_off), w_len);
         }
         Ok((couplings, w_len))
     }
@@ -316,13 +331,13 @@ impl Numbering {
         blocks: &Blocks,
         eliminate: &[bool],
         couplings: &[Coupling],
-    ) -> (Vec<Run>, Vec<(usize, usize, usize)>) {
+    ) -> (Vec<Run>, Vec<Run>, Vec<(usize, usize, usize)>) {
         let coupling_of = |e: usize, kept: usize| {
             let (first, last) = self.eliminated[e].couplings;
             let found = couplings[first..last].partition_point(|c| c.kept < kept);
             couplings[first + found]
         };
-        let mut runs = Vec::new();
+        let (mut c_runs, mut w_runs) = (Vec::new(), Vec::new());
         let mut kept_entries = Vec::new();
         for (i, j, p) in stored_entries(h) {
             let (bi, bj) = (blocks.block_of[i], blocks.block_of[j]);
@@ -330,35 +345,56 @@ impl Numbering {
             match (eliminate[bi], eliminate[bj]) {
                 (true, true) => {
                     let e = &self.eliminated[self.elim_index[bi]];
-                    push_entry(&mut runs, p, e.c_off + lj * e.dim + li, true);
+                    push_entry(
+                        &mut c_runs,
+                        p,
+                        e.c_off + lj * e.dim + li,
+                        self.elim_index[bi],
+                    );
                 }
                 (false, true) => {
-                    let c = coupling_of(self.elim_index[bj], self.kept_block[bi]);
-                    push_entry(&mut runs, p, c.w_off + lj * blocks.dim(bi) + li, false);
+                    let (e, kept) = (self.elim_index[bj], self.kept_block[bi]);
+                    let c = coupling_of(e, kept);
+                    push_entry(&mut w_runs, p, c.w_off + lj * blocks.dim(bi) + li, e);
                 }
                 (true, false) => {
-                    let c = coupling_of(self.elim_index[bi], self.kept_block[bj]);
-                    push_entry(&mut runs, p, c.w_off + li * blocks.dim(bj) + lj, false);
+                    let (e, kept) = (self.elim_index[bi], self.kept_block[bj]);
+                    let c = coupling_of(e, kept);
+                    push_entry(&mut w_runs, p, c.w_off + li * blocks.dim(bj) + lj, e);
                 }
                 (false, false) => {
                     kept_entries.push((self.reduced_index[i], self.reduced_index[j], p));
                 }
             }
         }
-        runs.shrink_to_fit();
-        (runs, kept_entries)
+        w_runs.sort_unstable_by_key(|r| r.dst);
+        c_runs.shrink_to_fit();
+        w_runs.shrink_to_fit();
+        (c_runs, w_runs, kept_entries)
     }
 }
 
 impl Elimination {
-    /// Partitions the pattern of `h` for `ordering`.
-    fn new(h: &SparseSystem, ordering: &SchurOrdering) -> Result<Self, LinearSolverError> {
+    /// Partitions the pattern of `h` for `ordering`; `keep_y` as [`Elimination::keep_y`].
+    fn new(
+        h: &SparseSystem,
+        ordering: &SchurOrdering,
+        keep_y: bool,
+    ) -> Result<Self, LinearSolverError> {
         check_system(h)?;
         let blocks = Blocks::of(h)?;
         let eliminate = blocks.to_eliminate(h, ordering)?;
         let mut numbering = Numbering::new(&blocks, &eliminate);
         let (couplings, w_len) = numbering.couplings(h, &blocks, &eliminate)?;
-        let (runs, kept_entries) = numbering.destinations(h, &blocks, &eliminate, &couplings);
+        let (c_runs, w_runs, kept_entries) =
+            numbering.destinations(h, &blocks, &eliminate, &couplings);
+        for e in &mut numbering.eliminated {
+            let (first, last) = e.w_range;
+            e.w_runs = (
+                w_runs.partition_point(|r| r.dst < first),
+                w_runs.partition_point(|r| r.dst < last),
+            );
+        }
         // Every entry of C lies in H's lower triangle or mirrors one there; only the stored
         // ones are copied, so C is filled when its lower triangles are.
         let c_stored: usize = numbering
@@ -366,14 +402,8 @@ impl Elimination {
             .iter()
             .map(|e| e.dim * (e.dim + 1) / 2)
             .sum();
-        let (to_c, to_w) = runs.iter().fold((0, 0), |(c, w), r| {
-            if r.to_c {
-                (c + r.len, w)
-            } else {
-                (c, w + r.len)
-            }
-        });
-        let runs_cover = to_c == c_stored && to_w == w_len;
+        let stored = |runs: &[Run]| runs.iter().map(|r| r.len).sum::<usize>();
+        let runs_cover = stored(&c_runs) == c_stored && stored(&w_runs) == w_len;
         let Numbering {
             reduced_index,
             kept_offsets,
@@ -400,11 +430,13 @@ impl Elimination {
             eliminated,
             couplings,
             h_len: h.values.len(),
-            runs,
+            c_runs,
+            w_runs,
             runs_cover,
+            keep_y,
             kept_entries,
             c: vec![0.0; c_len],
-            w: vec![0.0; w_len],
+            w: vec![0.0; if keep_y { w_len } else { 0 }],
             z: vec![0.0; z_len],
             z_off,
         })
@@ -439,15 +471,13 @@ impl Elimination {
             ));
         }
         check_damping(h.n, damping)?;
-        // Zeroed first when a pattern leaves parts of a block out: the buffers hold the
+        // Zeroed first when a pattern leaves parts of a block out: the buffer holds the
         // previous solve's factors.
         if !self.runs_cover {
             self.c.fill(0.0);
-            self.w.fill(0.0);
         }
-        for r in &self.runs {
-            let to = if r.to_c { &mut self.c } else { &mut self.w };
-            to[r.dst..r.dst + r.len].copy_from_slice(&h.values[r.src..r.src + r.len]);
+        for r in &self.c_runs {
+            self.c[r.dst..r.dst + r.len].copy_from_slice(&h.values[r.src..r.src + r.len]);
         }
         for (e, block) in self.eliminated.iter().enumerate() {
             let s = block.dim;
@@ -460,25 +490,61 @@ impl Elimination {
             cholesky_in_place(l, s).map_err(|k| LinearSolverError::NotPositiveDefinite {
                 column: block.start + k,
             })?;
-            for c in &self.couplings[block.couplings.0..block.couplings.1] {
-                let dk = self.kept_offsets[c.kept + 1] - self.kept_offsets[c.kept];
-                let w = &mut self.w[c.w_off..c.w_off + dk * s];
-                // Literal sizes as in `ReducedSystem::assemble`.
-                match (dk, s) {
-                    (9, 3) => solve_right(w, l, (9, 3)),
-                    (6, 3) => solve_right(w, l, (6, 3)),
-                    (3, 2) => solve_right(w, l, (3, 2)),
-                    dims => solve_right(w, l, dims),
-                }
-            }
             let z = &mut self.z[self.z_off[e]..self.z_off[e] + s];
             z.copy_from_slice(&rhs[block.start..block.start + s]);
             forward_substitute(l, s, z);
         }
+        if self.keep_y {
+            let mut w = std::mem::take(&mut self.w);
+            for (e, block) in self.eliminated.iter().enumerate() {
+                self.make_y(h, e, &mut w[block.w_range.0..block.w_range.1]);
+            }
+            self.w = w;
+        }
         Ok(())
     }
 
-    /// The eliminated blocks with their factors, Y blocks and L⁻¹ b_z.
+    /// Eliminated block `e`'s Y blocks Y = W L⁻ᵀ, its couplings' one after the other, into
+    /// `out`: W gathered from H by its runs, then the triangular solves.
+    fn make_y(&self, h: &SparseSystem, e: usize, out: &mut [f64]) {
+        let block = &self.eliminated[e];
+        let base = block.w_range.0;
+        if !self.runs_cover {
+            out.fill(0.0);
+        }
+        for r in &self.w_runs[block.w_runs.0..block.w_runs.1] {
+            out[r.dst - base..r.dst - base + r.len]
+                .copy_from_slice(&h.values[r.src..r.src + r.len]);
+        }
+        let s = block.dim;
+        let l = &self.c[block.c_off..block.c_off + s * s];
+        for c in &self.couplings[block.couplings.0..block.couplings.1] {
+            let dk = self.kept_offsets[c.kept + 1] - self.kept_offsets[c.kept];
+            let w = &mut out[c.w_off - base..c.w_off - base + dk * s];
+            // Literal sizes as in `ReducedSystem::assemble`.
+            match (dk, s) {
+                (9, 3) => solve_right(w, l, (9, 3)),
+                (6, 3) => solve_right(w, l, (6, 3)),
+                (3, 2) => solve_right(w, l, (3, 2)),
+                dims => solve_right(w, l, dims),
+            }
+        }
+    }
+
+    /// Eliminated block `e`'s Y blocks (as [`make_y`](Self::make_y) lays them out): the kept
+    /// ones, or made from `h` into `scratch`.
+    fn block_y<'a>(&'a self, h: &SparseSystem, e: usize, scratch: &'a mut Vec<f64>) -> &'a [f64] {
+        let (first, last) = self.eliminated[e].w_range;
+        if self.keep_y {
+            return &self.w[first..last];
+        }
+        scratch.clear();
+        scratch.resize(last - first, 0.0);
+        self.make_y(h, e, scratch);
+        scratch
+    }
+
+    /// The eliminated blocks with their factors and couplings.
     fn blocks(&self) -> impl Iterator<Item = (usize, &[f64], &[Coupling])> + '_ {
         self.eliminated.iter().enumerate().map(|(e, b)| {
             (
@@ -489,14 +555,16 @@ impl Elimination {
         })
     }
 
-    /// The Y block of coupling `c` of an eliminated block of dimension `s`, with its rows.
-    fn y(&self, c: &Coupling, s: usize) -> (&[f64], usize) {
+    /// The Y block of coupling `c` of eliminated block `e` (of dimension `s`) within that
+    /// block's `ys` from [`block_y`](Self::block_y), with its rows.
+    fn y<'a>(&self, ys: &'a [f64], e: usize, c: &Coupling, s: usize) -> (&'a [f64], usize) {
         let dk = self.kept_offsets[c.kept + 1] - self.kept_offsets[c.kept];
-        (&self.w[c.w_off..c.w_off + dk * s], dk)
+        let at = c.w_off - self.eliminated[e].w_range.0;
+        (&ys[at..at + dk * s], dk)
     }
 
     /// The reduced right-hand side b_y − W C⁻¹ b_z = b_y − Σ_e Y_e (L⁻¹ b_z,e).
-    fn reduced_rhs(&self, rhs: &[f64], out: &mut [f64]) {
+    fn reduced_rhs(&self, h: &SparseSystem, rhs: &[f64], out: &mut [f64], scratch: &mut Vec<f64>) {
         for (i, &r) in self.reduced_index.iter().enumerate() {
             if r != usize::MAX {
                 out[r] = rhs[i];
@@ -505,8 +573,9 @@ impl Elimination {
         for (e, _, couplings) in self.blocks() {
             let s = self.eliminated[e].dim;
             let z = &self.z[self.z_off[e]..self.z_off[e] + s];
+            let ys = self.block_y(h, e, scratch);
             for c in couplings {
-                let (y, dk) = self.y(c, s);
+                let (y, dk) = self.y(ys, e, c, s);
                 let out = &mut out[self.kept_range(c.kept)];
                 for (t, zt) in z.iter().enumerate() {
                     for (o, yv) in out.iter_mut().zip(&y[t * dk..(t + 1) * dk]) {
@@ -518,7 +587,13 @@ impl Elimination {
     }
 
     /// x_z = L⁻ᵀ (L⁻¹ b_z − Σ Yᵀ x_y), and x_y copied into H's numbering.
-    fn back_substitute(&self, reduced: &[f64], x: &mut [f64]) {
+    fn back_substitute(
+        &self,
+        h: &SparseSystem,
+        reduced: &[f64],
+        x: &mut [f64],
+        scratch: &mut Vec<f64>,
+    ) {
         for (i, &r) in self.reduced_index.iter().enumerate() {
             if r != usize::MAX {
                 x[i] = reduced[r];
@@ -529,8 +604,9 @@ impl Elimination {
             let s = block.dim;
             let out = &mut x[block.start..block.start + s];
             out.copy_from_slice(&self.z[self.z_off[e]..self.z_off[e] + s]);
+            let ys = self.block_y(h, e, scratch);
             for c in couplings {
-                let (y, dk) = self.y(c, s);
+                let (y, dk) = self.y(ys, e, c, s);
                 let xk = &reduced[self.kept_range(c.kept)];
                 for (t, o) in out.iter_mut().enumerate() {
                     *o -= dot(&y[t * dk..(t + 1) * dk], xk);
@@ -541,21 +617,28 @@ impl Elimination {
     }
 
     /// y ← y − Σ_e Y_e Y_eᵀ x: the Schur term W C⁻¹ Wᵀ applied to the reduced vector x
-    /// (`t` is scratch).
-    fn subtract_schur_product(&self, x: &[f64], y: &mut [f64], t: &mut Vec<f64>) {
+    /// (`t` and `scratch` are scratch).
+    fn subtract_schur_product(
+        &self,
+        h: &SparseSystem,
+        x: &[f64],
+        y: &mut [f64],
+        (t, scratch): (&mut Vec<f64>, &mut Vec<f64>),
+    ) {
         for (e, _, couplings) in self.blocks() {
             let s = self.eliminated[e].dim;
             t.clear();
             t.resize(s, 0.0);
+            let ys = self.block_y(h, e, scratch);
             for c in couplings {
-                let (yb, dk) = self.y(c, s);
+                let (yb, dk) = self.y(ys, e, c, s);
                 let xb = &x[self.kept_range(c.kept)];
                 for (j, tj) in t.iter_mut().enumerate() {
                     *tj += dot(&yb[j * dk..(j + 1) * dk], xb);
                 }
             }
             for c in couplings {
-                let (ya, dk) = self.y(c, s);
+                let (ya, dk) = self.y(ys, e, c, s);
                 let out = &mut y[self.kept_range(c.kept)];
                 for (j, tj) in t.iter().enumerate() {
                     for (o, v) in out.iter_mut().zip(&ya[j * dk..(j + 1) * dk]) {
@@ -705,8 +788,14 @@ impl ReducedSystem {
         ptr + (db - c) + list[at].1
     }
 
-    /// S = A + D_y − Σ_e Y_e Y_eᵀ into `s.values`.
-    fn assemble(&mut self, elim: &Elimination, h: &SparseSystem, damping: &[f64]) {
+    /// S = A + D_y − Σ_e Y_e Y_eᵀ into `s.values` (`scratch` for the Y blocks).
+    fn assemble(
+        &mut self,
+        elim: &Elimination,
+        h: &SparseSystem,
+        damping: &[f64],
+        scratch: &mut Vec<f64>,
+    ) {
         let values = &mut self.s.values;
         values.fill(0.0);
         for (&(_, _, p), &q) in elim.kept_entries.iter().zip(&self.kept_pos) {
@@ -724,19 +813,22 @@ impl ReducedSystem {
         pulp::Arch::new().dispatch(Products {
             reduced: self,
             elim,
+            h,
+            scratch,
         });
     }
 
     /// S −= Σ_e Y_e Y_eᵀ, the pairs in the order of `pair_start`.
     #[inline(always)]
-    fn subtract_products(&mut self, elim: &Elimination) {
+    fn subtract_products(&mut self, elim: &Elimination, h: &SparseSystem, scratch: &mut Vec<f64>) {
         let mut pair = 0;
         for (e, _, couplings) in elim.blocks() {
             let s = elim.eliminated[e].dim;
+            let ys = elim.block_y(h, e, scratch);
             for (x, ca) in couplings.iter().enumerate() {
-                let (ya, da) = elim.y(ca, s);
+                let (ya, da) = elim.y(ys, e, ca, s);
                 for cb in &couplings[..=x] {
-                    let (yb, db) = elim.y(cb, s);
+                    let (yb, db) = elim.y(ys, e, cb, s);
                     let start = self.pair_start[pair];
                     pair += 1;
                     let range = elim.kept_range(cb.kept);
@@ -771,13 +863,16 @@ impl ReducedSystem {
 struct Products<'a> {
     reduced: &'a mut ReducedSystem,
     elim: &'a Elimination,
+    h: &'a SparseSystem,
+    scratch: &'a mut Vec<f64>,
 }
 
 impl pulp::WithSimd for Products<'_> {
     type Output = ();
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        self.reduced.subtract_products(self.elim);
+        self.reduced
+            .subtract_products(self.elim, self.h, self.scratch);
     }
 }
 
@@ -821,6 +916,8 @@ struct ExplicitSchur<S> {
     reduced: ReducedSystem,
     rhs: Vec<f64>,
     x: Vec<f64>,
+    /// One eliminated block's Y blocks at a time.
+    scratch: Vec<f64>,
 }
 
 impl<S: LinearSolver> ExplicitSchur<S> {
@@ -833,11 +930,12 @@ impl<S: LinearSolver> ExplicitSchur<S> {
             reduced: ReducedSystem::default(),
             rhs: Vec::new(),
             x: Vec::new(),
+            scratch: Vec::new(),
         }
     }
 
     fn analyze(&mut self, h: &SparseSystem) -> Result<(), LinearSolverError> {
-        self.elim = Elimination::new(h, &self.ordering)?;
+        self.elim = Elimination::new(h, &self.ordering, false)?;
         self.reduced = ReducedSystem::new(&self.elim, self.full);
         let nk = self.elim.reduced_dim();
         if nk > 0 {
@@ -858,8 +956,10 @@ impl<S: LinearSolver> ExplicitSchur<S> {
         check_rhs(h.n, rhs, x)?;
         self.elim.factorize(h, damping, rhs)?;
         if !self.x.is_empty() {
-            self.reduced.assemble(&self.elim, h, damping);
-            self.elim.reduced_rhs(rhs, &mut self.rhs);
+            self.reduced
+                .assemble(&self.elim, h, damping, &mut self.scratch);
+            self.elim
+                .reduced_rhs(h, rhs, &mut self.rhs, &mut self.scratch);
             // The reduced system carries its damping already, and its pivots are numbered
             // among the kept unknowns: map a failing one back to H's numbering.
             self.inner
@@ -876,7 +976,7 @@ impl<S: LinearSolver> ExplicitSchur<S> {
                     other => other,
                 })?;
         }
-        self.elim.back_substitute(&self.x, x);
+        self.elim.back_substitute(h, &self.x, x, &mut self.scratch);
         Ok(())
     }
 }
@@ -1101,10 +1201,13 @@ impl IterativeSchur {
                 }
             }
         }
+        // `keep_y` is set: the Y blocks are read from `w`, and the scratch stays empty.
+        let mut unused = Vec::new();
         for (e, _, couplings) in elim.blocks() {
             let s = elim.eliminated[e].dim;
+            let ys = elim.block_y(h, e, &mut unused);
             for c in couplings {
-                let (y, dk) = elim.y(c, s);
+                let (y, dk) = elim.y(ys, e, c, s);
                 let off = self.precond_off[c.kept];
                 for col in 0..dk {
                     for row in col..dk {
@@ -1173,7 +1276,7 @@ impl IterativeSchur {
                 }
             }
         }
-        elim.subtract_schur_product(x, y, t);
+        elim.subtract_schur_product(h, x, y, (t, &mut Vec::new()));
     }
 }
 
@@ -1187,7 +1290,7 @@ impl LinearSolver for IterativeSchur {
         h: &SparseSystem,
         _j: Option<&JacobianSystem>,
     ) -> Result<(), LinearSolverError> {
-        self.elim = Elimination::new(h, &self.ordering)?;
+        self.elim = Elimination::new(h, &self.ordering, true)?;
         let nk = self.elim.reduced_dim();
         let blocks = self.elim.kept_offsets.len() - 1;
         self.precond_off.clear();
@@ -1221,7 +1324,7 @@ impl LinearSolver for IterativeSchur {
             let mut rhs_y = std::mem::take(&mut self.rhs);
             let mut x_y = std::mem::take(&mut self.x);
             let mut work = std::mem::take(&mut self.work);
-            self.elim.reduced_rhs(rhs, &mut rhs_y);
+            self.elim.reduced_rhs(h, rhs, &mut rhs_y, &mut Vec::new());
             let mut t = Vec::new();
             let outcome = conjugate_gradients(
                 |v, y| Self::apply(&self.elim, h, damping, v, y, &mut t),
@@ -1253,7 +1356,7 @@ impl LinearSolver for IterativeSchur {
             };
             self.x = x_y;
         }
-        self.elim.back_substitute(&self.x, x);
+        self.elim.back_substitute(h, &self.x, x, &mut Vec::new());
         Ok(())
     }
 }
