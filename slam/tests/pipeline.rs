@@ -86,7 +86,7 @@ fn landmark_graph() -> String {
         (t, 0.2 * (0.1 * t).sin(), 0.02 * (0.1 * t).cos())
     };
     let landmark = |j: usize| {
-        let side = if j % 2 == 0 { 2.0 } else { -2.5 };
+        let side = if j.is_multiple_of(2) { 2.0 } else { -2.5 };
         (0.65 * j as f64, side + 0.3 * (j as f64).sin())
     };
     let wiggle = |k: usize| 0.03 * ((k * 7919 % 1000) as f64 / 500.0 - 1.0);

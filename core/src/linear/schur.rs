@@ -70,6 +70,9 @@ struct Coupling {
     w_off: usize,
 }
 
+/// An entry of A: (reduced row, reduced column, index in H's values).
+type KeptEntry = (usize, usize, usize);
+
 /// `len` entries of H's values from `src` on, that go to `c` or `w` from `dst` on, of the
 /// eliminated block `owner`.
 #[derive(Clone, Copy, Debug)]
@@ -127,8 +130,8 @@ struct Elimination {
     /// gradients) or each block's Y is made from H when used (no copy of W: the explicit
     /// solvers use each Y a few times, and W is the largest part of a bundle adjustment's H).
     keep_y: bool,
-    /// The entries of A: (reduced row, reduced column, index in H's values), row ≥ column.
-    kept_entries: Vec<(usize, usize, usize)>,
+    /// The entries of A, row ≥ column.
+    kept_entries: Vec<KeptEntry>,
     /// The eliminated blocks' C, then their Cholesky factors L.
     c: Vec<f64>,
     /// Y = W L⁻ᵀ of every coupling when `keep_y`, else empty.
@@ -331,7 +334,7 @@ impl Numbering {
         blocks: &Blocks,
         eliminate: &[bool],
         couplings: &[Coupling],
-    ) -> (Vec<Run>, Vec<Run>, Vec<(usize, usize, usize)>) {
+    ) -> (Vec<Run>, Vec<Run>, Vec<KeptEntry>) {
         let coupling_of = |e: usize, kept: usize| {
             let (first, last) = self.eliminated[e].couplings;
             let found = couplings[first..last].partition_point(|c| c.kept < kept);
