@@ -17,11 +17,13 @@ use sextant_manifolds::{Se2, Se3};
 use sextant_slam::graph::{
     Edge, Measurement, PoseGraph, RobustTag, Switch, Vertex, is_positive_definite,
 };
+use sextant_slam::init::Initialization;
 use sextant_slam::io::{
     FileError, FileErrorKind, Format, Loaded, ReadOptions, parse_graph, parse_graph_bytes,
     read_graph, read_graph_with_progress, read_poses_xyt, se2_to_se3, write_atomically,
     write_graph, write_graph_to, write_kitti, write_tum,
 };
+use sextant_slam::pipeline::{Job, run};
 use sextant_slam::posegraph::{ErrorConvention, build_problem, chi2};
 
 // ---------------------------------------------------------------------------------------------
@@ -285,6 +287,262 @@ fn round_trip_toro3(g: &PoseGraph) -> PoseGraph {
     let text = to_text(g, Format::Toro);
     assert!(text.contains("VERTEX3") && text.contains("EDGE3"), "{text}");
     parse_as(&text, Format::Toro).unwrap().graph
+}
+
+// ---------------------------------------------------------------------------------------------
+// iSAM text, told apart from TORO by the numbers
+
+/// Writes `text` to `name` in a fresh directory and reads it with [`read_graph`] (so the
+/// format is detected); the directory lives as long as the returned guard.
+fn read_file_named(
+    name: &str,
+    text: &str,
+) -> (tempfile::TempDir, PathBuf, Result<Loaded, FileError>) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join(name);
+    std::fs::write(&path, text).unwrap();
+    let read = read_graph(&path, &ReadOptions::default());
+    (dir, path, read)
+}
+
+/// The warnings that report a choice of iSAM.
+fn isam_choices(l: &Loaded) -> usize {
+    l.warnings
+        .iter()
+        .filter(|w| w.message.starts_with("read as iSAM text"))
+        .count()
+}
+
+const ISAM_2D: &str = "\
+EDGE2 0 1 1 0 0 50 0 0 50 0 100
+EDGE2 1 2 1 0 1.5707963267948966 50 0 0 50 0 100
+EDGE2 2 0 -1 1 -1.5707963267948966 1 2 0 3 0 4
+LANDMARK 1 0 0.5 2 10 0 10
+";
+
+#[test]
+fn isam_text_is_detected_by_its_numbers() {
+    assert_eq!(Format::detect(Path::new("a.txt"), ISAM_2D), Format::Isam);
+    let (_dir, path, read) = read_file_named("toy_isam.txt", ISAM_2D);
+    let l = read.unwrap();
+    assert_eq!(isam_choices(&l), 1, "{:?}", l.warnings);
+    let choice = &l.warnings[0];
+    assert_eq!(choice.line, 0);
+    assert_eq!(
+        choice.to_string(),
+        format!(
+            "{}: read as iSAM text (`LANDMARK` on line 4 is an iSAM record; the numbers after \
+             each measurement are the row-major upper-triangular square-root information)",
+            path.display()
+        )
+    );
+    let g = &l.graph;
+    assert!(!g.has_vertices());
+    assert_eq!(g.edges.len(), 4);
+    // The square root R of the information, row by row: Σ⁻¹ = RᵀR.
+    assert_eq!(g.edges[0].information, diag(&[2500.0, 2500.0, 10000.0]));
+    assert_eq!(g.edges[1].information, diag(&[2500.0, 2500.0, 10000.0]));
+    let rtr = DMatrix::from_row_slice(3, 3, &[1.0, 2.0, 0.0, 2.0, 13.0, 0.0, 0.0, 0.0, 16.0]);
+    assert_eq!(g.edges[2].information, rtr, "R = [1 2 0; 0 3 0; 0 0 4]");
+    // Landmarks are numbered apart from poses in iSAM: landmark 0 follows pose 2.
+    assert_eq!(g.pose_ids(), vec![0, 1, 2]);
+    assert_eq!(g.landmark_ids(), vec![3]);
+    let landmark = &g.edges[3];
+    assert_eq!((landmark.from, landmark.to), (1, 3));
+    assert_eq!(
+        landmark.measurement,
+        Measurement::Point2(Vector2::new(0.5, 2.0))
+    );
+    assert_eq!(landmark.information, diag(&[100.0, 100.0]));
+    let renumbered: Vec<_> = l
+        .warnings
+        .iter()
+        .filter(|w| w.message.contains("landmark l is vertex 3 + l"))
+        .collect();
+    assert_eq!(renumbered.len(), 1, "{:?}", l.warnings);
+    assert_eq!(renumbered[0].line, 4);
+    assert_eq!(l.warnings.len(), 2, "{:?}", l.warnings);
+    // Asked for by name, iSAM needs no choice to be reported.
+    let named = parse_as(ISAM_2D, Format::Isam).unwrap();
+    assert_eq!(isam_choices(&named), 0);
+    assert_eq!(named.graph, *g);
+    // Without iSAM's own tags the numbers decide: under TORO's order line 1's matrix is
+    // [50 0 0; 0 0 100; 0 100 50], not positive definite.
+    let edges = ISAM_2D.replace("LANDMARK 1 0 0.5 2 10 0 10\n", "");
+    let (_dir, path, read) = read_file_named("edges.txt", &edges);
+    let l = read.unwrap();
+    assert_eq!(l.warnings.len(), 1, "{:?}", l.warnings);
+    assert_eq!(
+        l.warnings[0].to_string(),
+        format!(
+            "{}: read as iSAM text (EDGE2 numbers are the row-major upper-triangular \
+             square-root information; under TORO's order line 1's matrix is not positive \
+             definite)",
+            path.display()
+        )
+    );
+    assert_eq!(l.graph.edges[..3], g.edges[..3]);
+    // ODOMETRY is iSAM's other spelling of EDGE2.
+    let odometry = edges.replace("EDGE2 0 1", "ODOMETRY 0 1");
+    let (_dir, _, read) = read_file_named("odometry.txt", &odometry);
+    let l = read.unwrap();
+    assert_eq!(isam_choices(&l), 1, "{:?}", l.warnings);
+    assert_eq!(l.graph.edges[..3], g.edges[..3]);
+    // iSAM text is not written.
+    let e = write_graph_to(g, &mut Vec::new(), "out.txt", Format::Isam).unwrap_err();
+    assert!(
+        e.to_string().contains("iSAM text is read, not written"),
+        "{e}"
+    );
+}
+
+#[test]
+fn isam_landmarks_get_vertices_when_the_poses_have_them() {
+    // GTSAM's files put TORO's vertices beside iSAM-layout edges.
+    let text = "\
+VERTEX2 0 0 0 0
+VERTEX2 1 1 0 1.5707963267948966
+EDGE2 0 1 1 0 1.5707963267948966 50 0 0 50 0 100
+LANDMARK 1 0 0.5 2 10 0 10
+";
+    let (_dir, _, read) = read_file_named("mixed.txt", text);
+    let l = read.unwrap();
+    assert_eq!(isam_choices(&l), 1, "{:?}", l.warnings);
+    let g = &l.graph;
+    assert_eq!(g.edges[0].information, diag(&[2500.0, 2500.0, 10000.0]));
+    // At its first observation: pose 1 (at (1, 0), facing +y) ∘ (0.5, 2) = (−1, 0.5).
+    let Vertex::Point2(p) = g.vertices[&2] else {
+        panic!("{:?}", g.vertices)
+    };
+    assert!((p - Vector2::new(-1.0, 0.5)).norm() < 1e-15, "{p}");
+    assert!(g.validate().is_ok(), "{:?}", g.validate());
+}
+
+#[test]
+fn toro_files_with_the_same_tags_still_read_as_toro() {
+    // TORO's diagonal (xx xy yy θθ xθ yθ = 10 0 20 30 0 0) is singular as iSAM's square root.
+    let toro = "\
+VERTEX2 0 0 0 0
+VERTEX2 1 1 0 0
+EDGE2 0 1 1 0 0 10 0 20 30 0 0
+";
+    for (name, text) in [
+        ("with_vertices.txt", toro.to_owned()),
+        (
+            "edges_only.txt",
+            toro.replace("VERTEX2 0 0 0 0\nVERTEX2 1 1 0 0\n", ""),
+        ),
+    ] {
+        assert_eq!(
+            Format::detect(Path::new(name), &text),
+            Format::Toro,
+            "{name}"
+        );
+        let (_dir, _, read) = read_file_named(name, &text);
+        let l = read.unwrap();
+        assert!(l.warnings.is_empty(), "{name}: {:?}", l.warnings);
+        assert_eq!(
+            l.graph.edges[0].information,
+            diag(&[10.0, 20.0, 30.0]),
+            "{name}"
+        );
+    }
+    // Positive definite under both layouts (here [1 0 0; 0 1 0.1; 0 0.1 1] or R = diag(1, 1,
+    // 0.1)): with vertices, TORO.
+    let both = "VERTEX2 0 0 0 0\nVERTEX2 1 1 0 0\nEDGE2 0 1 1 0 0 1 0 1 1 0 0.1\n";
+    let (_dir, _, read) = read_file_named("both.txt", both);
+    let l = read.unwrap();
+    assert!(l.warnings.is_empty(), "{:?}", l.warnings);
+    assert_eq!(l.graph.edges[0].information[(1, 2)], 0.1);
+    // TORO's own tags decide whatever the numbers.
+    let edges = ISAM_2D.replace("LANDMARK 1 0 0.5 2 10 0 10\n", "");
+    assert_eq!(Format::detect(Path::new("a.txt"), &edges), Format::Isam);
+    let equiv = format!("{edges}EQUIV 0 1\n");
+    assert_eq!(Format::detect(Path::new("a.txt"), &equiv), Format::Toro);
+    // The extension decides before the content.
+    assert_eq!(Format::detect(Path::new("a.graph"), ISAM_2D), Format::Toro);
+    assert_eq!(Format::detect(Path::new("a.g2o"), ISAM_2D), Format::G2o);
+}
+
+#[test]
+fn isam_edge3_square_root_information() {
+    let (roll, pitch, yaw) = (0.1, -0.2, 0.3);
+    let edge = |from: u32, to: u32| {
+        format!(
+            "EDGE3 {from} {to} 1 2 3 {roll} {pitch} {yaw} \
+             10 0 0 0 0 0 10 0 0 0 0 10 0 0 0 100 0 0 100 0 25\n"
+        )
+    };
+    let text = format!("{}{}", edge(0, 1), edge(1, 2));
+    // A diagonal square root is positive definite read as TORO's information too; without
+    // vertices the file is iSAM's.
+    let (_dir, _, read) = read_file_named("sphere_isam.txt", &text);
+    let l = read.unwrap();
+    assert_eq!(isam_choices(&l), 1, "{:?}", l.warnings);
+    assert!(
+        l.warnings[0]
+            .message
+            .contains("positive definite under both"),
+        "{:?}",
+        l.warnings
+    );
+    let g = &l.graph;
+    assert!(g.is_3d());
+    // RᵀR per (x, y, z, roll, pitch, yaw), then ×4 on the rotation block for g2o's
+    // quaternion-vector coordinates.
+    assert_eq!(
+        g.edges[0].information,
+        diag(&[100.0, 100.0, 100.0, 40000.0, 40000.0, 2500.0])
+    );
+    let Measurement::Se3(z) = g.edges[0].measurement else {
+        panic!()
+    };
+    let want = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), yaw)
+        * nalgebra::Rotation3::from_axis_angle(&Vector3::y_axis(), pitch)
+        * nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), roll);
+    assert!(
+        (z.rotation().matrix() - want.into_inner()).norm() < 1e-15,
+        "R = Rz Ry Rx"
+    );
+    assert_eq!(z.translation(), &Vector3::new(1.0, 2.0, 3.0));
+    // The same numbers beside TORO vertices are TORO's information.
+    let toro =
+        format!("VERTEX3 0 0 0 0 0 0 0\nVERTEX3 1 1 2 3 0 0 0\nVERTEX3 2 2 4 6 0 0 0\n{text}");
+    let (_dir, _, read) = read_file_named("sphere_toro.txt", &toro);
+    let l = read.unwrap();
+    assert!(l.warnings.is_empty(), "{:?}", l.warnings);
+    assert_eq!(
+        l.graph.edges[0].information,
+        diag(&[10.0, 10.0, 10.0, 400.0, 400.0, 100.0])
+    );
+}
+
+#[test]
+fn neither_layout_positive_definite_is_an_error() {
+    // TORO: [1 0 0; 0 0 0; 0 0 0]; iSAM: R = diag(1, 0, 0). Both singular.
+    let text = "# no layout fits\nEDGE2 0 1 1 0 0 1 0 0 0 0 0\n";
+    assert_eq!(Format::detect(Path::new("bad.txt"), text), Format::Toro);
+    let (_dir, path, read) = read_file_named("bad.txt", text);
+    let e = read.unwrap_err();
+    assert_eq!(e.path, path.display().to_string());
+    assert_eq!(e.line, 2);
+    assert_eq!(e.field.as_deref(), Some("information"));
+    assert!(e.to_string().contains("not positive definite"), "{e}");
+    // Read as iSAM by name, a singular square root is the same error.
+    let e = error_as(
+        "EDGE2 0 1 1 0 0 50 0 0 50 0 100\nLANDMARK 1 0 1 1 10 0 0\n",
+        Format::Isam,
+    );
+    check(&e, 2, Some("information"), "not positive definite");
+    // A truncated first edge leaves the choice to TORO, whose reader names the field.
+    let e = read_file_named("short.txt", "EDGE2 0 1 1 0 0 50 0 0 50\n")
+        .2
+        .unwrap_err();
+    assert_eq!(
+        (e.line, e.field.as_deref()),
+        (1, Some("information[4]")),
+        "{e}"
+    );
 }
 
 #[test]
@@ -1770,4 +2028,57 @@ fn dataset_ground_truth() {
     assert!(l.warnings.is_empty());
     assert_eq!(l.graph.vertices.len(), 2500);
     assert!(l.graph.edges.is_empty());
+}
+
+#[test]
+fn dataset_m3500_isam_text_solves_to_zero() {
+    let Some(path) = dataset("M3500_groundtruth_edges_isam.txt") else {
+        return;
+    };
+    let l = read_graph(&path, &ReadOptions::default()).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(l.warnings.len(), 1, "{:?}", l.warnings);
+    assert_eq!(isam_choices(&l), 1);
+    let g = &l.graph;
+    assert!(!g.has_vertices() && !g.is_3d());
+    assert_eq!(g.pose_ids().len(), 3500);
+    assert_eq!(g.edges.len(), 5598);
+    assert_eq!(g.odometry().count(), 3499);
+    assert_eq!(g.edges[0].information, diag(&[2500.0, 2500.0, 10000.0]));
+    let job = Job {
+        init: Initialization::Odometry,
+        ground_truth: dataset("M3500_groundtruth_poses.txt"),
+        ..Job::default()
+    };
+    let report = run(&l, "M3500_groundtruth_edges_isam.txt", &job, None)
+        .unwrap()
+        .report;
+    // The measurements are noise free but printed with 6 digits (θ = 1.5708, 3.7e-6 rad off):
+    // χ² 7.1e-5 is that rounding, against 0.76 from the chained start.
+    assert!(report.initial_chi2 > 0.1, "{report:?}");
+    assert!(report.final_chi2 < 1e-3, "{report:?}");
+    if let Some(ate) = report.ate_rmse {
+        assert!(ate < 1e-2, "ATE {ate} m");
+    }
+}
+
+#[test]
+fn dataset_sphere2500_isam_text_solves_to_zero() {
+    let Some(path) = dataset("sphere2500_groundtruth_edges_isam.txt") else {
+        return;
+    };
+    let l = read_graph(&path, &ReadOptions::default()).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(l.warnings.len(), 1, "{:?}", l.warnings);
+    assert_eq!(isam_choices(&l), 1);
+    let g = &l.graph;
+    assert!(g.is_3d());
+    assert_eq!(g.pose_ids().len(), 2500);
+    assert_eq!(g.edges.len(), 4949);
+    let job = Job {
+        init: Initialization::Odometry,
+        ..Job::default()
+    };
+    let report = run(&l, "sphere2500_groundtruth_edges_isam.txt", &job, None)
+        .unwrap()
+        .report;
+    assert!(report.final_chi2 < 1e-4, "{report:?}");
 }

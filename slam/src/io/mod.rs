@@ -1,4 +1,5 @@
-//! Reading and writing pose graphs (g2o, TORO) and trajectories (TUM, KITTI, x y θ).
+//! Reading and writing pose graphs (g2o, TORO; reading iSAM) and trajectories (TUM, KITTI,
+//! x y θ).
 //!
 //! ```no_run
 //! use std::path::Path;
@@ -17,8 +18,9 @@
 //! Fields are separated by any whitespace; `#` starts a comment to the end of the line; blank
 //! lines, CRLF line ends and a UTF-8 byte-order mark are accepted. Unknown tags are skipped with
 //! a warning. "info(n)" is the upper triangle of the n×n information matrix, row by row
-//! (n(n+1)/2 numbers); in messages its k-th number (0-based, in file order) is the field
-//! `information[k]`.
+//! (n(n+1)/2 numbers); "sqrt(n)" is iSAM's n×n upper-triangular square-root information R
+//! in the same order, the information being RᵀR. In messages the k-th number of either
+//! (0-based, in file order) is the field `information[k]`.
 //!
 //! | format | tag | fields |
 //! | --- | --- | --- |
@@ -37,10 +39,13 @@
 //! | g2o | `EDGE_SE3_SWITCHABLE` (or `EDGE_SE3:QUAT_SWITCHABLE`) | from to switch x y z qx qy qz qw info(6): an `EDGE_SE3:QUAT` governed by a switch |
 //! | g2o | `EDGE_SE2_MAXMIX` | from to weight x y θ info(3): a max-mixture `EDGE_SE2`, null-hypothesis weight in (0, 1] |
 //! | both | `FIX` | id [id ...] |
-//! | TORO | `VERTEX2` (or `VERTEX`) | id x y θ |
+//! | TORO, iSAM | `VERTEX2` (or `VERTEX`) | id x y θ |
 //! | TORO | `EDGE2` (or `EDGE`) | from to x y θ Ixx Ixy Iyy Iθθ Ixθ Iyθ |
-//! | TORO | `VERTEX3` | id x y z roll pitch yaw |
+//! | TORO, iSAM | `VERTEX3` | id x y z roll pitch yaw |
 //! | TORO | `EDGE3` | from to x y z roll pitch yaw info(6) in (x, y, z, roll, pitch, yaw) |
+//! | iSAM | `EDGE2` (or `ODOMETRY`) | from to x y θ sqrt(3) in (x, y, θ) |
+//! | iSAM | `EDGE3` | from to x y z roll pitch yaw sqrt(6) in (x, y, z, roll, pitch, yaw) |
+//! | iSAM | `LANDMARK` | from to x y sqrt(2): the landmark `to` in the frame of pose `from` |
 //! | libRSF | `odom2`, `range2`, `loop`, `point2`, `angle` | typed records, read by [`read_librsf`](crate::datasets::librsf::read_librsf); layouts in [`datasets::librsf`](crate::datasets::librsf) |
 //!
 //! The layouts of `EDGE_SE2_XY` and `EDGE_SE3_TRACKXYZ` are those of g2o's
@@ -66,6 +71,17 @@
 //! converted to g2o's quaternion-vector coordinates by D I D with D = diag(1, 1, 1, 2, 2, 2)
 //! (the vector part of a small rotation's quaternion is half its angles). `FIX` is an extension
 //! to TORO that TORO itself ignores. TORO's `EQUIV` is not supported (skipped with a warning).
+//!
+//! iSAM's records are those of iSAM 1.x's `Loader::parse_line`; its Euler angles and its 3D
+//! information coordinates are TORO's (the square root is per the record's x, y, z, roll,
+//! pitch, yaw) and are converted the same way. iSAM's files have no vertices (a solver starts
+//! by chaining the odometry), but `VERTEX2` and `VERTEX3` are read, as GTSAM's files put them
+//! beside iSAM-layout edges. iSAM numbers landmarks apart from poses, so the reader renumbers
+//! them after the largest pose id N: landmark l becomes vertex N + 1 + l, with one warning
+//! saying so; in a file with vertices each landmark gets a `VERTEX_XY` at its first
+//! observation. iSAM's `EDGE3` without a matrix (8 fields), `POINT3` and its stereo records
+//! are not supported, and there is no iSAM writer ([`write_graph`] refuses the format): write
+//! such a graph as g2o. [`Format::detect`] tells iSAM from TORO, whose tags it shares.
 //!
 //! # What the reader checks
 //!
@@ -95,6 +111,7 @@
 //! only to about 1e-15.
 
 pub mod bal;
+mod detect;
 mod error;
 mod read;
 mod records;
@@ -124,38 +141,31 @@ pub enum Format {
     G2o,
     /// TORO's text format (`VERTEX2`, `EDGE2`, `VERTEX3`, `EDGE3`).
     Toro,
+    /// iSAM's text format (`ODOMETRY`/`EDGE2`, `EDGE3`, `LANDMARK`), whose numbers after a
+    /// measurement are the square root of its information. Read only.
+    Isam,
 }
 
 impl Format {
-    /// The format of a file: by its extension (`.g2o`, `.graph`, any case), else by the tag of
-    /// its first record; g2o when neither tells.
+    /// The format of a file: by its extension (`.g2o`, `.graph`, any case), else by its
+    /// records; g2o when neither tells.
     ///
-    /// iSAM's text files also use `EDGE2`, with a square-root information instead of TORO's
-    /// information; they are detected as TORO and would be read wrongly.
+    /// A file that starts with a TORO or iSAM tag is iSAM if it has `ODOMETRY` or `LANDMARK`
+    /// records, TORO if it has `EDGE` or `EQUIV` ones; otherwise its first `EDGE2` or `EDGE3`
+    /// decides, as in GTSAM's `load2D`: iSAM when that edge's matrix is positive definite only
+    /// under iSAM's layout, or under both and the file has no vertices (iSAM files have none);
+    /// TORO otherwise. [`read_graph`] reports a choice of iSAM made from the numbers in a
+    /// warning.
     pub fn detect(path: &Path, text: &str) -> Format {
-        let ext = path
-            .extension()
-            .map(|e| e.to_string_lossy().to_ascii_lowercase());
-        match ext.as_deref() {
-            Some("g2o") => return Format::G2o,
-            Some("graph") => return Format::Toro,
-            _ => {}
-        }
-        let first_tag =
-            read::lines(text).find_map(|(_, _, content)| content.split_whitespace().next());
-        match first_tag {
-            Some("VERTEX2" | "EDGE2" | "VERTEX3" | "EDGE3" | "VERTEX" | "EDGE" | "EQUIV") => {
-                Format::Toro
-            }
-            _ => Format::G2o,
-        }
+        detect::detect(path, text).0
     }
 
-    /// "g2o" or "TORO".
+    /// "g2o", "TORO" or "iSAM".
     pub fn name(self) -> &'static str {
         match self {
             Format::G2o => "g2o",
             Format::Toro => "TORO",
+            Format::Isam => "iSAM",
         }
     }
 }
@@ -174,14 +184,16 @@ pub struct ReadOptions {
 pub struct Loaded {
     /// The graph.
     pub graph: PoseGraph,
-    /// Things accepted but worth a look, in line order (summaries, line 0, last).
+    /// Things accepted but worth a look, in line order: a format choice worth knowing first
+    /// ([`read_graph`]'s iSAM detection, line 0), summaries of many (line 0) last.
     pub warnings: Vec<Warning>,
     /// How many information matrices were repaired (only with
     /// [`ReadOptions::fix_information`]).
     pub repaired_information: usize,
 }
 
-/// Reads a g2o or TORO file ([`Format::detect`] decides which).
+/// Reads a g2o, TORO or iSAM file ([`Format::detect`] decides which; a choice of iSAM made from
+/// the numbers is the first warning).
 pub fn read_graph(path: &Path, opts: &ReadOptions) -> Result<Loaded, FileError> {
     read_graph_with_progress(path, opts, &mut |_, _| {})
 }
@@ -196,8 +208,17 @@ pub fn read_graph_with_progress(
     let name = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|e| FileError::io(path, "cannot read", e))?;
     let text = read::as_text(&bytes, &name)?;
-    let format = Format::detect(path, text);
-    read::parse(text, &name, format, opts, progress)
+    let (format, why) = detect::detect(path, text);
+    let mut loaded = read::parse(text, &name, format, opts, progress)?;
+    if let Some(message) = why {
+        let choice = Warning {
+            file: name,
+            line: 0,
+            message,
+        };
+        loaded.warnings.insert(0, choice);
+    }
+    Ok(loaded)
 }
 
 /// Reads a graph in `format` from `text`; `name` stands for the file in messages.

@@ -1,4 +1,4 @@
-//! The g2o and TORO readers: one tokenizer, the record table of [`super::records`], and the
+//! The g2o, TORO and iSAM readers: one tokenizer, the record table of [`super::records`], and the
 //! checks that need the whole file (edge ends, FIX ids) at the end.
 
 use std::collections::{BTreeMap, HashMap};
@@ -396,7 +396,9 @@ impl<'a> Reader<'a> {
                 ),
             );
         }
-        if from == to {
+        // iSAM numbers landmarks apart from poses: `LANDMARK 3 3` joins two vertices.
+        let apart = self.format == Format::Isam && !measurement.is_between_poses();
+        if from == to && !apart {
             self.warnings.push(
                 "edges from a vertex to itself",
                 self.name,
@@ -566,6 +568,11 @@ impl<'a> Reader<'a> {
         {
             nothing_read(name, format, &unknown, fix_lines.is_empty())?;
         }
+        if format == Format::Isam
+            && let Some((line, message)) = number_isam_landmarks(&mut graph, name)?
+        {
+            warnings.push("iSAM landmark ids", name, line, message);
+        }
         attach_switch_priors(&mut graph, &switch_priors, name)?;
         check_switch_references(&graph, name)?;
         if graph.has_vertices() {
@@ -615,6 +622,70 @@ fn nothing_read(
         return Err(FileError::new(name, 0, None, FileErrorKind::Empty));
     }
     Ok(())
+}
+
+/// iSAM numbers landmarks apart from poses, so each `LANDMARK`'s landmark l becomes vertex
+/// N + 1 + l after the largest pose id N; in a file with vertices it also gets a `VERTEX_XY`
+/// at its first observation (the pose's vertex ∘ the measurement). Returns the line of the
+/// first `LANDMARK` and the warning that says so, if there is one.
+fn number_isam_landmarks(
+    graph: &mut PoseGraph,
+    name: &str,
+) -> Result<Option<(usize, String)>, FileError> {
+    // Every point edge of an iSAM file is a LANDMARK.
+    let is_landmark = |e: &Edge| matches!(e.measurement, Measurement::Point2(_));
+    let Some(first_line) = graph.edges.iter().find(|e| is_landmark(e)).map(|e| e.line) else {
+        return Ok(None);
+    };
+    let pose_ends = graph.edges.iter().flat_map(|e| {
+        let to = if is_landmark(e) { e.from } else { e.to };
+        [e.from, to]
+    });
+    let largest = graph
+        .vertices
+        .keys()
+        .copied()
+        .chain(pose_ends)
+        .max()
+        .unwrap_or(0);
+    let base = largest.checked_add(1);
+    for e in graph.edges.iter_mut().filter(|e| is_landmark(e)) {
+        let Some(id) = base.and_then(|b| b.checked_add(e.to)) else {
+            return Err(FileError::new(
+                name,
+                e.line,
+                Some("to".into()),
+                FileErrorKind::Inconsistent(format!(
+                    "landmark {} cannot be numbered after the poses (the largest pose id is \
+                     {largest}): the id overflows",
+                    e.to
+                )),
+            ));
+        };
+        e.to = id;
+    }
+    let PoseGraph {
+        vertices, edges, ..
+    } = graph;
+    if !vertices.is_empty() {
+        for e in edges.iter() {
+            if let (Measurement::Point2(z), Some(Vertex::Se2(x))) =
+                (&e.measurement, vertices.get(&e.from))
+            {
+                let point = Vertex::Point2(x.act(z));
+                vertices.entry(e.to).or_insert(point);
+            }
+        }
+    }
+    // No overflow: the loop above has returned an error if there was one.
+    let base = largest + 1;
+    Ok(Some((
+        first_line,
+        format!(
+            "iSAM numbers landmarks apart from poses: landmark l is vertex {base} + l here (after \
+             the largest pose id, {largest})"
+        ),
+    )))
 }
 
 /// In a file with vertices, every edge must join defined vertices of the right kinds.
@@ -686,6 +757,9 @@ fn unknown_record(format: Format, tag: &str, count: usize) -> String {
         }
         (Format::Toro, t) if t.starts_with("VERTEX_") || t.starts_with("EDGE_") => {
             " (a g2o record in a TORO file?)"
+        }
+        (Format::Isam, t) if t.starts_with("VERTEX_") || t.starts_with("EDGE_") => {
+            " (a g2o record in an iSAM file?)"
         }
         _ => "",
     };

@@ -1,10 +1,11 @@
-//! The g2o and TORO record table: one [`TagSpec`] per tag, holding its field layout (the names
-//! the messages use), how a line of it is read into the graph, and how the graph element it
-//! stores is written back. Adding a tag means adding one entry to [`TAGS`].
+//! The g2o, TORO and iSAM record table: one [`TagSpec`] per tag, holding its field layout (the
+//! names the messages use), how a line of it is read into the graph, and how the graph element
+//! it stores is written back. Adding a tag means adding one entry to [`TAGS`].
 //!
 //! The layouts are those of the [module docs](super); the g2o landmark layouts follow g2o's
-//! `EdgeSE2PointXY::read` and `EdgeSE3PointXYZ::read`, the robust ones Vertigo's, and TORO's
-//! Euler and information conventions its `transformation3.hxx`.
+//! `EdgeSE2PointXY::read` and `EdgeSE3PointXYZ::read`, the robust ones Vertigo's, TORO's
+//! Euler and information conventions its `transformation3.hxx`, and iSAM's its
+//! `Loader::parse_line` (iSAM 1.x).
 
 use std::io::{self, Write};
 
@@ -131,6 +132,9 @@ pub(super) fn holder(format: Format, item: &Item<'_>) -> Option<&'static TagSpec
 const G2O: &[Format] = &[Format::G2o];
 const TORO: &[Format] = &[Format::Toro];
 const BOTH: &[Format] = &[Format::G2o, Format::Toro];
+const ISAM: &[Format] = &[Format::Isam];
+/// TORO's vertices, which GTSAM's files also put beside iSAM-layout edges.
+const TORO_ISAM: &[Format] = &[Format::Toro, Format::Isam];
 
 const POSE2: &[&str] = &["id", "x", "y", "theta"];
 const EDGE2: &[&str] = &["from", "to", "x", "y", "theta"];
@@ -357,7 +361,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         },
     },
     TagSpec {
-        layout: Layout::new(TORO, "VERTEX2", POSE2, 0).also(&["VERTEX"]),
+        layout: Layout::new(TORO_ISAM, "VERTEX2", POSE2, 0).also(&["VERTEX"]),
         // The same record in both formats: id x y θ.
         read: read_pose2,
         holds: |item| matches!(item, Item::Vertex(_, Vertex::Se2(_))),
@@ -365,12 +369,10 @@ pub(super) static TAGS: &[TagSpec] = &[
     },
     TagSpec {
         layout: Layout::new(TORO, "EDGE2", EDGE2, 6).also(&["EDGE"]),
-        // TORO lists the information as xx, xy, yy, θθ, xθ, yθ.
         read: |r, rec| {
             let (from, to) = (rec.id(0)?, rec.id(1)?);
             let [x, y, theta] = rec.nums(2)?;
-            let v = rec.info_numbers()?;
-            let info = upper_triangle(3, &[v[0], v[1], v[4], v[2], v[5], v[3]]);
+            let info = toro2_information(&rec.info_numbers()?);
             let z = Measurement::Se2(Se2::new(x, y, theta));
             r.edge(rec, from, to, z, info, None)
         },
@@ -399,7 +401,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         },
     },
     TagSpec {
-        layout: Layout::new(TORO, "VERTEX3", POSE3E, 0),
+        layout: Layout::new(TORO_ISAM, "VERTEX3", POSE3E, 0),
         read: |r, rec| {
             let id = rec.id(0)?;
             r.vertex(rec, id, Vertex::Se3(pose_euler(rec, 1)?))
@@ -415,18 +417,7 @@ pub(super) static TAGS: &[TagSpec] = &[
         read: |r, rec| {
             let (from, to) = (rec.id(0)?, rec.id(1)?);
             let pose = pose_euler(rec, 2)?;
-            let mut info = upper_triangle(6, &rec.info_numbers()?);
-            toro3_to_g2o_information(&mut info);
-            if !info.iter().all(|v| v.is_finite()) {
-                return Err(rec.error(
-                    Some("information".into()),
-                    FileErrorKind::Inconsistent(
-                        "the information overflows when converted from roll-pitch-yaw to g2o's \
-                         quaternion coordinates (×4)"
-                            .into(),
-                    ),
-                ));
-            }
+            let info = euler_to_g2o_information(rec, upper_triangle(6, &rec.info_numbers()?))?;
             r.edge(rec, from, to, Measurement::Se3(pose), info, None)
         },
         holds: |item| plain_edge(item, |m| matches!(m, Measurement::Se3(_))),
@@ -446,6 +437,46 @@ pub(super) static TAGS: &[TagSpec] = &[
             }
             _ => Ok(()),
         },
+    },
+    TagSpec {
+        layout: Layout::new(ISAM, "EDGE2", EDGE2, 6).also(&["ODOMETRY"]),
+        read: |r, rec| {
+            let (from, to) = (rec.id(0)?, rec.id(1)?);
+            let [x, y, theta] = rec.nums(2)?;
+            let info = square_root_information(3, &rec.info_numbers()?);
+            let z = Measurement::Se2(Se2::new(x, y, theta));
+            r.edge(rec, from, to, z, info, None)
+        },
+        holds: read_only,
+        write: |_, _| Ok(()),
+    },
+    TagSpec {
+        layout: Layout::new(ISAM, "EDGE3", EDGE3E, 21),
+        // The square root is per (x, y, z, roll, pitch, yaw), the order of the record's
+        // fields (iSAM's own Pose3d runs yaw, pitch, roll and reverses the block to match).
+        read: |r, rec| {
+            let (from, to) = (rec.id(0)?, rec.id(1)?);
+            let pose = pose_euler(rec, 2)?;
+            let info = square_root_information(6, &rec.info_numbers()?);
+            let info = euler_to_g2o_information(rec, info)?;
+            r.edge(rec, from, to, Measurement::Se3(pose), info, None)
+        },
+        holds: read_only,
+        write: |_, _| Ok(()),
+    },
+    TagSpec {
+        // Landmark `to` seen from pose `from`, in its frame; iSAM numbers landmarks apart from
+        // poses, so the reader renumbers them after the poses at the end.
+        layout: Layout::new(ISAM, "LANDMARK", EDGE_XY, 3),
+        read: |r, rec| {
+            let (from, to) = (rec.id(0)?, rec.id(1)?);
+            let [x, y] = rec.nums(2)?;
+            let info = square_root_information(2, &rec.info_numbers()?);
+            let z = Measurement::Point2(Vector2::new(x, y));
+            r.edge(rec, from, to, z, info, None)
+        },
+        holds: read_only,
+        write: |_, _| Ok(()),
     },
 ];
 
@@ -467,6 +498,11 @@ fn write_pose2(item: &Item<'_>, w: &mut dyn Write) -> io::Result<()> {
 fn id_then(w: &mut dyn Write, id: u64, values: &[f64]) -> io::Result<()> {
     write!(w, " {id}")?;
     nums(w, values)
+}
+
+/// iSAM files are read, not written: no item is stored in one.
+fn read_only(_: &Item<'_>) -> bool {
+    false
 }
 
 /// Whether `item` is an edge without a robust tag whose measurement passes `kind`.
@@ -511,7 +547,7 @@ fn g2o_edge(item: &Item<'_>, w: &mut dyn Write, accepts: fn(&Edge) -> bool) -> i
 }
 
 /// Fills a symmetric n×n matrix from the upper triangle listed row by row (g2o's order).
-fn upper_triangle(n: usize, values: &[f64]) -> DMatrix<f64> {
+pub(super) fn upper_triangle(n: usize, values: &[f64]) -> DMatrix<f64> {
     let mut m = DMatrix::zeros(n, n);
     let mut k = 0;
     for i in 0..n {
@@ -522,6 +558,27 @@ fn upper_triangle(n: usize, values: &[f64]) -> DMatrix<f64> {
         }
     }
     m
+}
+
+/// TORO's `EDGE2` information, listed as xx, xy, yy, θθ, xθ, yθ, as g2o's (x, y, θ) matrix.
+pub(super) fn toro2_information(v: &[f64]) -> DMatrix<f64> {
+    upper_triangle(3, &[v[0], v[1], v[4], v[2], v[5], v[3]])
+}
+
+/// The information RᵀR of iSAM's square-root information R, the n×n upper triangle listed row
+/// by row (iSAM's `SqrtInformation` noise: Σ⁻¹ = RᵀR), mirrored from its upper triangle so
+/// that it is exactly symmetric.
+pub(super) fn square_root_information(n: usize, values: &[f64]) -> DMatrix<f64> {
+    let mut r = DMatrix::zeros(n, n);
+    let mut k = 0;
+    for i in 0..n {
+        for j in i..n {
+            r[(i, j)] = values[k];
+            k += 1;
+        }
+    }
+    let rtr = r.transpose() * &r;
+    DMatrix::from_fn(n, n, |i, j| if i <= j { rtr[(i, j)] } else { rtr[(j, i)] })
 }
 
 /// The upper triangle of `m`, row by row: the inverse of [`upper_triangle`].
@@ -565,6 +622,26 @@ fn toro3_to_g2o_information(m: &mut DMatrix<f64>) {
             m[(i, j)] *= f;
         }
     }
+}
+
+/// A 3D information per (x, y, z, roll, pitch, yaw), as TORO's and iSAM's records give it, in
+/// g2o's coordinates ([`toro3_to_g2o_information`]); an error when that overflows.
+fn euler_to_g2o_information(
+    rec: &Record<'_>,
+    mut info: DMatrix<f64>,
+) -> Result<DMatrix<f64>, FileError> {
+    toro3_to_g2o_information(&mut info);
+    if !info.iter().all(|v| v.is_finite()) {
+        return Err(rec.error(
+            Some("information".into()),
+            FileErrorKind::Inconsistent(
+                "the information overflows when converted from roll-pitch-yaw to g2o's \
+                 quaternion coordinates (×4)"
+                    .into(),
+            ),
+        ));
+    }
+    Ok(info)
 }
 
 /// The inverse of [`toro3_to_g2o_information`].

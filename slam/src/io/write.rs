@@ -96,6 +96,10 @@ pub(crate) fn write_to(
     match format {
         Format::G2o => write_g2o(graph, out, name),
         Format::Toro => write_toro(graph, out, name),
+        Format::Isam => Err(unwritable(
+            name,
+            "iSAM text is read, not written; write the graph as g2o or TORO".into(),
+        )),
     }
 }
 
@@ -195,6 +199,7 @@ impl<'w, 'n> Lines<'w, 'n> {
             let message = match self.format {
                 Format::G2o => format!("g2o has no record for {}", what()),
                 Format::Toro => format!("TORO has no landmarks, and {}; write it as g2o", what()),
+                Format::Isam => format!("iSAM text is not written, and {} needs it", what()),
             };
             return Err(unwritable(self.name, message));
         };
