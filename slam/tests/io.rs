@@ -459,8 +459,18 @@ EDGE2 0 1 1 0 0 10 0 20 30 0 0
     assert_eq!(Format::detect(Path::new("a.txt"), &edges), Format::Isam);
     let equiv = format!("{edges}EQUIV 0 1\n");
     assert_eq!(Format::detect(Path::new("a.txt"), &equiv), Format::Toro);
-    // The extension decides before the content.
+    // The extension decides before the content; iSAM's own records are then hinted at.
     assert_eq!(Format::detect(Path::new("a.graph"), ISAM_2D), Format::Toro);
+    let l = parse_as(&format!("VERTEX2 0 0 0 0\n{ISAM_2D}"), Format::Toro).unwrap_err();
+    check(&l, 2, Some("information"), "not positive definite");
+    let l = parse("VERTEX_SE2 0 0 0 0\nLANDMARK 0 0 1 1 10 0 10\n");
+    assert!(
+        l.warnings[0]
+            .message
+            .contains("`LANDMARK` ignored (an iSAM record?)"),
+        "{:?}",
+        l.warnings
+    );
     assert_eq!(Format::detect(Path::new("a.g2o"), ISAM_2D), Format::G2o);
 }
 

@@ -245,8 +245,8 @@ pub fn parse_graph_bytes(
 
 /// Writes `graph` to `path` in `format`, atomically: through a temporary file in the same
 /// directory renamed over `path` once complete, so on any error `path` is left as it was
-/// (absent, or the old file). The graph must pass [`PoseGraph::validate`], and TORO files
-/// cannot hold landmarks.
+/// (absent, or the old file). The graph must pass [`PoseGraph::validate`], TORO files cannot
+/// hold landmarks, and [`Format::Isam`] is refused (iSAM text is read only).
 pub fn write_graph(graph: &PoseGraph, path: &Path, format: Format) -> Result<(), FileError> {
     let name = path.display().to_string();
     write::atomically(path, |w| write::write_to(graph, w, &name, format))

@@ -755,6 +755,7 @@ fn unknown_record(format: Format, tag: &str, count: usize) -> String {
         (Format::G2o, "VERTEX2" | "EDGE2" | "VERTEX3" | "EDGE3") => {
             " (a TORO record in a g2o file?)"
         }
+        (Format::G2o | Format::Toro, "ODOMETRY" | "LANDMARK") => " (an iSAM record?)",
         (Format::Toro, t) if t.starts_with("VERTEX_") || t.starts_with("EDGE_") => {
             " (a g2o record in a TORO file?)"
         }
