@@ -516,8 +516,10 @@ impl Elimination {
             out.fill(0.0);
         }
         for r in &self.w_runs[block.w_runs.0..block.w_runs.1] {
-            out[r.dst - base..r.dst - base + r.len]
-                .copy_from_slice(&h.values[r.src..r.src + r.len]);
+            copy_run(
+                &mut out[r.dst - base..r.dst - base + r.len],
+                &h.values[r.src..r.src + r.len],
+            );
         }
         let s = block.dim;
         let l = &self.c[block.c_off..block.c_off + s * s];
@@ -568,22 +570,35 @@ impl Elimination {
 
     /// The reduced right-hand side b_y − W C⁻¹ b_z = b_y − Σ_e Y_e (L⁻¹ b_z,e).
     fn reduced_rhs(&self, h: &SparseSystem, rhs: &[f64], out: &mut [f64], scratch: &mut Vec<f64>) {
+        self.kept_rhs(rhs, out);
+        for e in 0..self.eliminated.len() {
+            let ys = self.block_y(h, e, scratch);
+            self.subtract_block_rhs(e, ys, out);
+        }
+    }
+
+    /// out ← b_y, the kept entries of `rhs`.
+    fn kept_rhs(&self, rhs: &[f64], out: &mut [f64]) {
         for (i, &r) in self.reduced_index.iter().enumerate() {
             if r != usize::MAX {
                 out[r] = rhs[i];
             }
         }
-        for (e, _, couplings) in self.blocks() {
-            let s = self.eliminated[e].dim;
-            let z = &self.z[self.z_off[e]..self.z_off[e] + s];
-            let ys = self.block_y(h, e, scratch);
-            for c in couplings {
-                let (y, dk) = self.y(ys, e, c, s);
-                let out = &mut out[self.kept_range(c.kept)];
-                for (t, zt) in z.iter().enumerate() {
-                    for (o, yv) in out.iter_mut().zip(&y[t * dk..(t + 1) * dk]) {
-                        *o -= yv * zt;
-                    }
+    }
+
+    /// The reduced right-hand side's term of eliminated block `e`, out −= Y_e (L⁻¹ b_z,e),
+    /// with its Y blocks `ys`.
+    #[inline(always)]
+    fn subtract_block_rhs(&self, e: usize, ys: &[f64], out: &mut [f64]) {
+        let block = &self.eliminated[e];
+        let s = block.dim;
+        let z = &self.z[self.z_off[e]..self.z_off[e] + s];
+        for c in &self.couplings[block.couplings.0..block.couplings.1] {
+            let (y, dk) = self.y(ys, e, c, s);
+            let out = &mut out[self.kept_range(c.kept)];
+            for (t, zt) in z.iter().enumerate() {
+                for (o, yv) in out.iter_mut().zip(&y[t * dk..(t + 1) * dk]) {
+                    *o -= yv * zt;
                 }
             }
         }
@@ -650,6 +665,17 @@ impl Elimination {
                 }
             }
         }
+    }
+}
+
+/// `dst` ← `src` for a run of W, a few entries long (a camera's 9 rows in bundle adjustment).
+/// `copy_from_slice`, and even a copy of a fixed-size array, became a call to `memmove` per
+/// run, 7 % of a Ladybug solve; the addition of 0.0 keeps it an inline vector loop (it
+/// changes nothing but the sign of a zero).
+#[inline(always)]
+fn copy_run(dst: &mut [f64], src: &[f64]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = s + 0.0;
     }
 }
 
@@ -791,14 +817,16 @@ impl ReducedSystem {
         ptr + (db - c) + list[at].1
     }
 
-    /// S = A + D_y − Σ_e Y_e Y_eᵀ into `s.values` (`scratch` for the Y blocks).
+    /// S = A + D_y − Σ_e Y_e Y_eᵀ into `s.values`, and the reduced right-hand side
+    /// b_y − Σ_e Y_e (L⁻¹ b_z,e) into `rhs_y` (`rhs` is H's), in one pass over the Y blocks
+    /// (`scratch` holds one block's).
     fn assemble(
         &mut self,
-        elim: &Elimination,
-        h: &SparseSystem,
-        damping: &[f64],
+        (elim, h, damping): (&Elimination, &SparseSystem, &[f64]),
+        (rhs, rhs_y): (&[f64], &mut [f64]),
         scratch: &mut Vec<f64>,
     ) {
+        elim.kept_rhs(rhs, rhs_y);
         let values = &mut self.s.values;
         values.fill(0.0);
         for (&(_, _, p), &q) in elim.kept_entries.iter().zip(&self.kept_pos) {
@@ -817,13 +845,19 @@ impl ReducedSystem {
             reduced: self,
             elim,
             h,
+            rhs_y,
             scratch,
         });
     }
 
     /// S −= Σ_e Y_e Y_eᵀ, the pairs in the order of `pair_start`.
     #[inline(always)]
-    fn subtract_products(&mut self, elim: &Elimination, h: &SparseSystem, scratch: &mut Vec<f64>) {
+    fn subtract_products(
+        &mut self,
+        (elim, h): (&Elimination, &SparseSystem),
+        rhs_y: &mut [f64],
+        scratch: &mut Vec<f64>,
+    ) {
         let mut pair = 0;
         for (e, _, couplings) in elim.blocks() {
             let s = elim.eliminated[e].dim;
@@ -856,6 +890,7 @@ impl ReducedSystem {
                     }
                 }
             }
+            elim.subtract_block_rhs(e, ys, rhs_y);
         }
     }
 }
@@ -867,6 +902,7 @@ struct Products<'a> {
     reduced: &'a mut ReducedSystem,
     elim: &'a Elimination,
     h: &'a SparseSystem,
+    rhs_y: &'a mut [f64],
     scratch: &'a mut Vec<f64>,
 }
 
@@ -875,7 +911,7 @@ impl pulp::WithSimd for Products<'_> {
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
         self.reduced
-            .subtract_products(self.elim, self.h, self.scratch);
+            .subtract_products((self.elim, self.h), self.rhs_y, self.scratch);
     }
 }
 
@@ -959,10 +995,11 @@ impl<S: LinearSolver> ExplicitSchur<S> {
         check_rhs(h.n, rhs, x)?;
         self.elim.factorize(h, damping, rhs)?;
         if !self.x.is_empty() {
-            self.reduced
-                .assemble(&self.elim, h, damping, &mut self.scratch);
-            self.elim
-                .reduced_rhs(h, rhs, &mut self.rhs, &mut self.scratch);
+            self.reduced.assemble(
+                (&self.elim, h, damping),
+                (rhs, &mut self.rhs),
+                &mut self.scratch,
+            );
             // The reduced system carries its damping already, and its pivots are numbered
             // among the kept unknowns: map a failing one back to H's numbering.
             self.inner
