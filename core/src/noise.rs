@@ -253,7 +253,9 @@ impl NoiseModel {
     /// J ← R J for a column-major Jacobian with `self.dim()` rows.
     pub fn whiten_jacobian(&self, jacobian: &mut [f64]) {
         let m = self.dim();
-        if m == 0 {
+        // The unit model (every reprojection of a bundle adjustment) changes nothing: skip
+        // the walk over J's columns.
+        if m == 0 || matches!(self.kind, Kind::Unit(_)) {
             return;
         }
         for col in jacobian.chunks_exact_mut(m) {

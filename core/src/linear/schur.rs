@@ -507,9 +507,9 @@ impl Elimination {
         Ok(())
     }
 
-    /// Eliminated block `e`'s Y blocks Y = W L⁻ᵀ, its couplings' one after the other, into
-    /// `out`: W gathered from H by its runs, then the triangular solves.
-    fn make_y(&self, h: &SparseSystem, e: usize, out: &mut [f64]) {
+    /// Eliminated block `e`'s W blocks, its couplings' one after the other, gathered from H
+    /// by its runs into `out`.
+    fn gather_w(&self, h: &SparseSystem, e: usize, out: &mut [f64]) {
         let block = &self.eliminated[e];
         let base = block.w_range.0;
         if !self.runs_cover {
@@ -521,6 +521,14 @@ impl Elimination {
                 &h.values[r.src..r.src + r.len],
             );
         }
+    }
+
+    /// Eliminated block `e`'s Y blocks Y = W L⁻ᵀ, its couplings' one after the other, into
+    /// `out`: W gathered from H, then the triangular solves.
+    fn make_y(&self, h: &SparseSystem, e: usize, out: &mut [f64]) {
+        self.gather_w(h, e, out);
+        let block = &self.eliminated[e];
+        let base = block.w_range.0;
         let s = block.dim;
         let l = &self.c[block.c_off..block.c_off + s * s];
         for c in &self.couplings[block.couplings.0..block.couplings.1] {
@@ -621,14 +629,33 @@ impl Elimination {
             let block = &self.eliminated[e];
             let s = block.dim;
             let out = &mut x[block.start..block.start + s];
-            out.copy_from_slice(&self.z[self.z_off[e]..self.z_off[e] + s]);
-            let ys = self.block_y(h, e, scratch);
+            // With the Y blocks kept, L⁻¹ Wᵀ x_y = Yᵀ x_y; without, Wᵀ x_y is read from H's W
+            // and L⁻¹ applied once, instead of a triangular solve per coupling.
+            let (ys, from_w) = if self.keep_y {
+                (self.block_y(h, e, scratch), false)
+            } else {
+                let (first, last) = block.w_range;
+                scratch.clear();
+                scratch.resize(last - first, 0.0);
+                self.gather_w(h, e, scratch);
+                (&scratch[..], true)
+            };
+            out.fill(0.0);
             for c in couplings {
                 let (y, dk) = self.y(ys, e, c, s);
                 let xk = &reduced[self.kept_range(c.kept)];
                 for (t, o) in out.iter_mut().enumerate() {
-                    *o -= dot(&y[t * dk..(t + 1) * dk], xk);
+                    *o += dot(&y[t * dk..(t + 1) * dk], xk);
                 }
+            }
+            if from_w {
+                forward_substitute(l, s, out);
+            }
+            for (o, z) in out
+                .iter_mut()
+                .zip(&self.z[self.z_off[e]..self.z_off[e] + s])
+            {
+                *o = z - *o;
             }
             backward_substitute(l, s, out);
         }
@@ -693,8 +720,9 @@ fn solve_right(w: &mut [f64], l: &[f64], (dk, s): (usize, usize)) {
                 *v -= f * y;
             }
         }
-        let d = l[j * s + j];
-        col.iter_mut().for_each(|v| *v /= d);
+        // One division per column instead of one per entry.
+        let inv = 1.0 / l[j * s + j];
+        col.iter_mut().for_each(|v| *v *= inv);
     }
 }
 
