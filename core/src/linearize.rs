@@ -3,53 +3,129 @@
 //! the number of threads) into the lower-triangular Hessian H = JᵀJ and the gradient g = Jᵀr,
 //! whose pattern is built once per structure.
 
-use std::collections::HashMap;
-
 use rayon::prelude::*;
 
 use crate::error::Error;
 use crate::factor::Factor;
 use crate::key::Key;
-use crate::linear::{JacobianSystem, SparseSystem};
+use crate::linear::{
+    BlockPattern, JacobianSystem, LinearSolver, LinearSolverError, SparseSystem, SplitBlocks,
+};
 use crate::problem::{Entry, Problem};
 use crate::robust::{RobustMode, robustify};
 use crate::values::{Values, Variable};
 
+/// Where a block of H that a factor adds to is stored.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Place {
+    /// A diagonal block: rows k.. of its column k.
+    Diagonal,
+    /// An off-diagonal block of the compressed columns, below the rows `base` of the earlier
+    /// off-diagonal blocks of its column block.
+    Columns,
+    /// A block of [`SparseSystem::split`], H[partner, split] (the row slot is the partner's,
+    /// the column slot the split block's), whose values start at `base`.
+    Split,
+}
+
+/// The per-factor records below hold 32-bit indices: there are a few of them per
+/// observation, so in bundle adjustment they were a fifth of the memory at 64 bits.
+type Index = u32;
+
+/// `v` as an [`Index`], or an error for a problem too large for one.
+fn narrow(v: usize) -> Result<Index, Error> {
+    Index::try_from(v).map_err(|_| {
+        Error::InvalidOption(format!(
+            "the problem is too large: an index of its structure ({v}) exceeds {}",
+            Index::MAX
+        ))
+    })
+}
+
+/// The range `first..last` of a flat array, stored as two [`Index`]es.
+#[derive(Clone, Copy, Debug, Default)]
+struct Span(Index, Index);
+
+impl Span {
+    fn new(first: usize, last: usize) -> Result<Self, Error> {
+        Ok(Self(narrow(first)?, narrow(last)?))
+    }
+    fn range(self) -> std::ops::Range<usize> {
+        self.0 as usize..self.1 as usize
+    }
+}
+
 /// One (row block, column block) product JᵢᵀJⱼ that a factor adds to H.
 #[derive(Clone, Copy, Debug)]
 struct Pair {
-    row_slot: usize,
-    col_slot: usize,
-    diagonal: bool,
-    /// For off-diagonal blocks: rows of earlier off-diagonal blocks in the column block.
-    base: usize,
+    row_slot: Index,
+    col_slot: Index,
+    base: Index,
+    place: Place,
 }
 
 /// One variable of a factor.
 #[derive(Clone, Copy, Debug)]
 struct Slot {
     /// Storage position in `Values`.
-    pos: usize,
-    /// Its block, `None` for a constant variable.
-    block: Option<usize>,
+    pos: Index,
+    /// Its block, [`Slot::CONSTANT`] for a constant variable.
+    block: Index,
     /// Its first column in the factor's Jacobian.
-    col: usize,
+    col: Index,
     /// The row offset of this factor inside the columns of its block in J.
-    jac_base: usize,
+    jac_base: Index,
+}
+
+impl Slot {
+    /// The block of a constant variable.
+    const CONSTANT: Index = Index::MAX;
+
+    fn pos(&self) -> usize {
+        self.pos as usize
+    }
+    /// Its block, `None` for a constant variable.
+    fn block(&self) -> Option<usize> {
+        (self.block != Self::CONSTANT).then_some(self.block as usize)
+    }
+    fn col(&self) -> usize {
+        self.col as usize
+    }
+    fn jac_base(&self) -> usize {
+        self.jac_base as usize
+    }
 }
 
 /// Where a factor's pieces live. Its slots and pairs are ranges of the structure's flat
 /// arrays rather than vectors of their own: on city10000 that halves the structure's memory.
 #[derive(Clone, Copy, Debug)]
 struct Layout {
-    id: usize,
-    m: usize,
+    id: Index,
+    r_off: Index,
+    j_off: Index,
+    m: Index,
     /// Columns of its Jacobian.
-    n: usize,
-    r_off: usize,
-    j_off: usize,
-    slots: (usize, usize),
-    pairs: (usize, usize),
+    n: Index,
+    slots: Span,
+    pairs: Span,
+}
+
+impl Layout {
+    fn id(&self) -> usize {
+        self.id as usize
+    }
+    fn r_off(&self) -> usize {
+        self.r_off as usize
+    }
+    fn j_off(&self) -> usize {
+        self.j_off as usize
+    }
+    fn m(&self) -> usize {
+        self.m as usize
+    }
+    fn n(&self) -> usize {
+        self.n as usize
+    }
 }
 
 /// The cost of a problem at some values.
@@ -106,22 +182,22 @@ fn factor_layouts(problem: &Problem) -> Result<FactorLayouts, Error> {
             let pos = values.position(key).ok_or(Error::MissingKey(key))?;
             observed[pos] = true;
             slots.push(Slot {
-                pos,
-                block: None,
-                col,
+                pos: narrow(pos)?,
+                block: Slot::CONSTANT,
+                col: narrow(col)?,
                 jac_base: 0,
             });
             col += values.at(pos).tangent_dim();
         }
         let m = entry.factor.residual_dim();
         layouts.push(Layout {
-            id,
-            m,
-            n: col,
-            r_off,
-            j_off,
-            slots: (start, slots.len()),
-            pairs: (0, 0),
+            id: narrow(id)?,
+            m: narrow(m)?,
+            n: narrow(col)?,
+            r_off: narrow(r_off)?,
+            j_off: narrow(j_off)?,
+            slots: Span::new(start, slots.len())?,
+            pairs: Span::default(),
         });
         r_off += m;
         j_off += m * col;
@@ -135,58 +211,103 @@ fn factor_layouts(problem: &Problem) -> Result<FactorLayouts, Error> {
     })
 }
 
-/// The compressed-column pattern of H's lower triangle for free blocks of sizes `dims`, and
-/// for each off-diagonal block (row block, column block) the rows of the earlier off-diagonal
-/// blocks in its column block.
+/// For every free block b, the blocks a > b that share a factor with it (H's off-diagonal
+/// blocks, lower triangle), increasing.
+fn blocks_below(layouts: &[Layout], slots: &[Slot], blocks: usize) -> Vec<Vec<usize>> {
+    let mut below: Vec<Vec<usize>> = vec![Vec::new(); blocks];
+    for l in layouts {
+        let own = &slots[l.slots.range()];
+        for a in own.iter().filter_map(Slot::block) {
+            for b in own.iter().filter_map(Slot::block) {
+                if a > b {
+                    below[b].push(a);
+                }
+            }
+        }
+    }
+    for rows in &mut below {
+        rows.sort_unstable();
+        rows.dedup();
+    }
+    below
+}
+
+/// The compressed-column pattern of H's lower triangle for free blocks of sizes `dims` with
+/// the off-diagonal blocks `below` ([`blocks_below`]), except those between a split block and
+/// another that is not, which go to [`SparseSystem::split`]. For each off-diagonal block
+/// (row block, column block): where it goes, the rows of the earlier off-diagonal blocks in
+/// its column block or its start in the split values.
 fn lower_pattern(
-    layouts: &[Layout],
-    slots: &[Slot],
+    below: &[Vec<usize>],
     dims: &[usize],
-) -> (SparseSystem, HashMap<(usize, usize), usize>) {
+    split: &[bool],
+) -> (SparseSystem, Vec<Vec<usize>>) {
     let mut offsets = vec![0];
     for d in dims {
         offsets.push(offsets[offsets.len() - 1] + d);
     }
     let n = offsets[offsets.len() - 1];
-    // Off-diagonal row blocks of each column block (lower triangle: row > column).
-    let mut rows_of: Vec<Vec<usize>> = vec![Vec::new(); dims.len()];
-    for l in layouts {
-        let own = &slots[l.slots.0..l.slots.1];
-        for a in own.iter().filter_map(|s| s.block) {
-            for b in own.iter().filter_map(|s| s.block) {
-                if a > b {
-                    rows_of[b].push(a);
-                }
+    let apart = |a: usize, b: usize| split[a] != split[b];
+    // bases[b][x]: the place of block (below[b][x], b), as `Pair::base` has it.
+    let mut bases: Vec<Vec<usize>> = below.iter().map(|rows| vec![0; rows.len()]).collect();
+    // The couplings of each split block, by its partner (increasing), for `SplitBlocks`.
+    let mut partners_of: Vec<Vec<usize>> = vec![Vec::new(); dims.len()];
+    for (col, rows) in below.iter().enumerate() {
+        let mut cum = 0;
+        for (x, &row) in rows.iter().enumerate() {
+            if apart(row, col) {
+                let (e, p) = if split[col] { (col, row) } else { (row, col) };
+                partners_of[e].push(p);
+            } else {
+                bases[col][x] = cum;
+                cum += dims[row];
             }
         }
     }
-    let mut base_of: HashMap<(usize, usize), usize> = HashMap::new();
-    for (col, rows) in rows_of.iter_mut().enumerate() {
-        rows.sort_unstable();
-        rows.dedup();
-        let mut cum = 0;
-        for &row in rows.iter() {
-            base_of.insert((row, col), cum);
-            cum += dims[row];
-        }
+    let mut h_split = SplitBlocks::default();
+    if split.contains(&true) {
+        h_split.ptr.push(0);
+        h_split.starts.push(0);
     }
+    let mut end = 0;
+    for (e, partners) in partners_of.iter_mut().enumerate() {
+        if !split[e] {
+            continue;
+        }
+        partners.sort_unstable();
+        h_split.blocks.push(e);
+        for &p in partners.iter() {
+            let (row, col) = if p > e { (p, e) } else { (e, p) };
+            bases[col][below[col].partition_point(|&r| r < row)] = end;
+            end += dims[p] * dims[e];
+            h_split.partners.push(p);
+            h_split.starts.push(end);
+        }
+        h_split.ptr.push(h_split.partners.len());
+    }
+    h_split.values = vec![0.0; end];
     // Sized exactly: H is the largest buffer of a bundle adjustment problem, and growing it
     // by doubling held up to twice its size at the peak.
-    let nnz: usize = rows_of
+    let nnz: usize = below
         .iter()
         .enumerate()
         .map(|(b, rows)| {
             let d = dims[b];
-            d * (d + 1) / 2 + d * rows.iter().map(|&r| dims[r]).sum::<usize>()
+            let stored: usize = rows
+                .iter()
+                .filter(|&&r| !apart(r, b))
+                .map(|&r| dims[r])
+                .sum();
+            d * (d + 1) / 2 + d * stored
         })
         .sum();
     let mut col_ptr = Vec::with_capacity(n + 1);
     let mut row_idx = Vec::with_capacity(nnz);
     col_ptr.push(0);
-    for (b, rows) in rows_of.iter().enumerate() {
+    for (b, rows) in below.iter().enumerate() {
         for k in 0..dims[b] {
             row_idx.extend(offsets[b] + k..offsets[b + 1]);
-            for &r in rows {
+            for &r in rows.iter().filter(|&&r| !apart(r, b)) {
                 row_idx.extend(offsets[r]..offsets[r + 1]);
             }
             col_ptr.push(row_idx.len());
@@ -201,8 +322,9 @@ fn lower_pattern(
         values: vec![0.0; nnz],
         diag,
         block_offsets: offsets,
+        split: h_split,
     };
-    (h, base_of)
+    (h, bases)
 }
 
 /// The (row slot, column slot) pairs of free variables of each factor, lower triangle, with
@@ -210,38 +332,65 @@ fn lower_pattern(
 fn block_pairs(
     layouts: &mut [Layout],
     slots: &[Slot],
-    base_of: &HashMap<(usize, usize), usize>,
-) -> Vec<Pair> {
-    let mut pairs = Vec::with_capacity(3 * layouts.len());
+    (below, bases): (&[Vec<usize>], &[Vec<usize>]),
+    split: &[bool],
+) -> Result<Vec<Pair>, Error> {
+    let mut pairs = Vec::with_capacity(layouts.len());
     for l in layouts {
-        let own = &slots[l.slots.0..l.slots.1];
+        let own = &slots[l.slots.range()];
         let start = pairs.len();
         for (a, sa) in own.iter().enumerate() {
             for (b, sb) in own.iter().enumerate() {
-                let (Some(ba), Some(bb)) = (sa.block, sb.block) else {
+                let (Some(ba), Some(bb)) = (sa.block(), sb.block()) else {
                     continue;
                 };
-                if ba < bb {
+                // A variable's own diagonal block is implied (see `Target::add`).
+                if ba < bb || a == b {
                     continue;
                 }
-                let diagonal = ba == bb;
-                let base = if diagonal { 0 } else { base_of[&(ba, bb)] };
+                let base = || {
+                    let x = below[bb].partition_point(|&r| r < ba);
+                    bases[bb][x]
+                };
+                let (row, col, place, base) = if ba == bb {
+                    (a, b, Place::Diagonal, 0)
+                } else if split[ba] != split[bb] {
+                    // H[partner, split], whichever of the two has the larger index.
+                    let (partner, e) = if split[bb] { (a, b) } else { (b, a) };
+                    (partner, e, Place::Split, base())
+                } else {
+                    (a, b, Place::Columns, base())
+                };
                 pairs.push(Pair {
-                    row_slot: a,
-                    col_slot: b,
-                    diagonal,
-                    base,
+                    row_slot: narrow(row)?,
+                    col_slot: narrow(col)?,
+                    base: narrow(base)?,
+                    place,
                 });
             }
         }
-        l.pairs = (start, pairs.len());
+        l.pairs = Span::new(start, pairs.len())?;
     }
-    pairs
+    Ok(pairs)
 }
 
 impl Structure {
     /// Builds the structure of `problem`, with the Jacobian pattern when `with_jacobian`.
     pub fn new(problem: &Problem, with_jacobian: bool) -> Result<Self, Error> {
+        Self::for_solver(problem, with_jacobian, None)
+    }
+
+    /// [`new`](Self::new), with the off-diagonal blocks of the blocks that `solver` splits
+    /// ([`LinearSolver::split_blocks`]) stored in [`SparseSystem::split`].
+    ///
+    /// # Errors
+    /// As [`new`](Self::new), and [`Error::LinearSolver`] when the solver names a block that
+    /// is not among the free ones.
+    pub fn for_solver(
+        problem: &Problem,
+        with_jacobian: bool,
+        solver: Option<&dyn LinearSolver>,
+    ) -> Result<Self, Error> {
         let values = &problem.values;
         let factors = factor_layouts(problem)?;
         let FactorLayouts {
@@ -266,11 +415,32 @@ impl Structure {
             }
         }
         for slot in &mut slots {
-            slot.block = block_of[slot.pos];
+            slot.block = match block_of[slot.pos()] {
+                Some(b) => narrow(b)?,
+                None => Slot::CONSTANT,
+            };
         }
         let dims: Vec<usize> = free.iter().map(|&p| values.at(p).tangent_dim()).collect();
-        let (h, base_of) = lower_pattern(&layouts, &slots, &dims);
-        let pairs = block_pairs(&mut layouts, &slots, &base_of);
+        let below = blocks_below(&layouts, &slots, dims.len());
+        let mut split = vec![false; dims.len()];
+        if let Some(solver) = solver {
+            let pattern = BlockPattern {
+                dims: &dims,
+                below: &below,
+            };
+            for b in solver.split_blocks(&pattern) {
+                let Some(flag) = split.get_mut(b) else {
+                    return Err(Error::LinearSolver(LinearSolverError::Invalid(format!(
+                        "{} splits block {b}, but the problem has {} free blocks",
+                        solver.name(),
+                        dims.len()
+                    ))));
+                };
+                *flag = true;
+            }
+        }
+        let (h, bases) = lower_pattern(&below, &dims, &split);
+        let pairs = block_pairs(&mut layouts, &slots, (&below, &bases), &split)?;
         let n = h.n;
         let mut s = Structure {
             keys: free.iter().map(|&p| values.keys()[p]).collect(),
@@ -287,7 +457,7 @@ impl Structure {
             parallel: true,
         };
         if with_jacobian {
-            s.build_jacobian_pattern();
+            s.build_jacobian_pattern()?;
         }
         Ok(s)
     }
@@ -304,15 +474,15 @@ impl Structure {
         self.keys.get(b).copied()
     }
 
-    fn build_jacobian_pattern(&mut self) {
+    fn build_jacobian_pattern(&mut self) -> Result<(), Error> {
         let offs = &self.h.block_offsets;
         let nb = self.free.len();
         let mut rows_in_block = vec![0usize; nb];
         for l in &self.layouts {
-            for slot in &mut self.slots[l.slots.0..l.slots.1] {
-                if let Some(b) = slot.block {
-                    slot.jac_base = rows_in_block[b];
-                    rows_in_block[b] += l.m;
+            for slot in &mut self.slots[l.slots.range()] {
+                if let Some(b) = slot.block() {
+                    slot.jac_base = narrow(rows_in_block[b])?;
+                    rows_in_block[b] += l.m();
                 }
             }
         }
@@ -325,12 +495,12 @@ impl Structure {
         }
         let mut row_idx = vec![0; col_ptr[n]];
         for l in &self.layouts {
-            for slot in &self.slots[l.slots.0..l.slots.1] {
-                if let Some(b) = slot.block {
+            for slot in &self.slots[l.slots.range()] {
+                if let Some(b) = slot.block() {
                     for &ptr in &col_ptr[offs[b]..offs[b + 1]] {
-                        let start = ptr + slot.jac_base;
-                        for (i, r) in row_idx[start..start + l.m].iter_mut().enumerate() {
-                            *r = l.r_off + i;
+                        let start = ptr + slot.jac_base();
+                        for (i, r) in row_idx[start..start + l.m()].iter_mut().enumerate() {
+                            *r = l.r_off() + i;
                         }
                     }
                 }
@@ -345,6 +515,7 @@ impl Structure {
             values: vec![0.0; nnz],
             residual: vec![0.0; self.r_buf.len()],
         });
+        Ok(())
     }
 
     /// Evaluates every factor at `values` (with Jacobians when `jacobians`), in parallel on the
@@ -356,39 +527,46 @@ impl Structure {
         mode: RobustMode,
         jacobians: bool,
     ) -> Result<Evaluation, Error> {
-        let mut r_rest = self.r_buf.as_mut_slice();
-        let mut j_rest = self.j_buf.as_mut_slice();
-        let mut jobs = Vec::with_capacity(self.layouts.len());
-        for l in &self.layouts {
-            let (r, rest) = r_rest.split_at_mut(l.m);
-            r_rest = rest;
-            let size = l.m * l.n;
-            let (j, rest) = j_rest.split_at_mut(size);
-            j_rest = rest;
-            jobs.push((l, r, j));
-        }
         let slots = &self.slots;
         let one = |vars: &mut Vec<_>, (l, r, j): (&Layout, &mut [f64], &mut [f64])| {
-            let entry = problem.factors[l.id]
+            let entry = problem.factors[l.id()]
                 .as_ref()
-                .ok_or(Error::MissingFactor(l.id))?;
+                .ok_or(Error::MissingFactor(l.id()))?;
             vars.clear();
-            vars.extend(slots[l.slots.0..l.slots.1].iter().map(|s| values.at(s.pos)));
-            evaluate_one(l.id, entry, vars, r, jacobians.then_some(j), mode)
+            vars.extend(slots[l.slots.range()].iter().map(|s| values.at(s.pos())));
+            evaluate_one(l.id(), entry, vars, r, jacobians.then_some(j), mode)
         };
+        let jobs = self.layouts.iter().scan(
+            (self.r_buf.as_mut_slice(), self.j_buf.as_mut_slice()),
+            |(r_rest, j_rest), l| {
+                let (r, rest) = std::mem::take(r_rest).split_at_mut(l.m());
+                *r_rest = rest;
+                let (j, rest) = std::mem::take(j_rest).split_at_mut(l.m() * l.n());
+                *j_rest = rest;
+                Some((l, r, j))
+            },
+        );
+        let mut eval = Evaluation::default();
         // One argument buffer per rayon job rather than an allocation per factor; below a few
-        // hundred factors, or on one thread, the serial loop saves rayon's start-up.
-        let parts: Vec<Result<(f64, f64), Error>> = if self.parallel && jobs.len() >= 256 {
-            jobs.into_par_iter().map_init(Vec::new, one).collect()
+        // hundred factors, or on one thread, the serial loop saves rayon's start-up and the
+        // list of jobs and results (a fifth of a bundle adjustment's memory otherwise).
+        if self.parallel && self.layouts.len() >= 256 {
+            let jobs: Vec<_> = jobs.collect();
+            let parts: Vec<Result<(f64, f64), Error>> =
+                jobs.into_par_iter().map_init(Vec::new, one).collect();
+            // Summed in factor order, so the cost is the same whatever the threads.
+            for p in parts {
+                let (rho, s) = p?;
+                eval.cost += 0.5 * rho;
+                eval.chi2 += s;
+            }
         } else {
             let mut vars = Vec::new();
-            jobs.into_iter().map(|job| one(&mut vars, job)).collect()
-        };
-        let mut eval = Evaluation::default();
-        for p in parts {
-            let (rho, s) = p?;
-            eval.cost += 0.5 * rho;
-            eval.chi2 += s;
+            for job in jobs {
+                let (rho, s) = one(&mut vars, job)?;
+                eval.cost += 0.5 * rho;
+                eval.chi2 += s;
+            }
         }
         Ok(eval)
     }
@@ -427,12 +605,14 @@ impl Structure {
     pub fn scatter(&mut self) {
         let h = &mut self.h;
         h.values.fill(0.0);
+        h.split.values.fill(0.0);
         self.gradient.fill(0.0);
         // Compiled for the machine's widest vectors, chosen at run time (see `Target`).
         pulp::Arch::new().dispatch(Target {
             offsets: &h.block_offsets,
             col_ptr: &h.col_ptr,
             values: &mut h.values,
+            split: &mut h.split.values,
             gradient: &mut self.gradient,
             layouts: &self.layouts,
             slots: &self.slots,
@@ -444,12 +624,12 @@ impl Structure {
             let offs = &self.h.block_offsets;
             jac.residual.copy_from_slice(&self.r_buf);
             for l in &self.layouts {
-                let m = l.m;
-                for slot in &self.slots[l.slots.0..l.slots.1] {
-                    let Some(b) = slot.block else { continue };
+                let m = l.m();
+                for slot in &self.slots[l.slots.range()] {
+                    let Some(b) = slot.block() else { continue };
                     for k in 0..offs[b + 1] - offs[b] {
-                        let src = l.j_off + (slot.col + k) * m;
-                        let dst = jac.col_ptr[offs[b] + k] + slot.jac_base;
+                        let src = l.j_off() + (slot.col() + k) * m;
+                        let dst = jac.col_ptr[offs[b] + k] + slot.jac_base();
                         jac.values[dst..dst + m].copy_from_slice(&self.j_buf[src..src + m]);
                     }
                 }
@@ -478,6 +658,7 @@ struct Target<'a> {
     offsets: &'a [usize],
     col_ptr: &'a [usize],
     values: &'a mut [f64],
+    split: &'a mut [f64],
     gradient: &'a mut [f64],
     layouts: &'a [Layout],
     slots: &'a [Slot],
@@ -491,13 +672,13 @@ impl pulp::WithSimd for Target<'_> {
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(mut self, _: S) {
         for l in self.layouts {
-            let r = &self.r_buf[l.r_off..l.r_off + l.m];
-            let j = &self.j_buf[l.j_off..l.j_off + l.m * l.n];
-            let own = &self.slots[l.slots.0..l.slots.1];
-            let pairs = &self.pairs[l.pairs.0..l.pairs.1];
+            let r = &self.r_buf[l.r_off()..l.r_off() + l.m()];
+            let j = &self.j_buf[l.j_off()..l.j_off() + l.m() * l.n()];
+            let own = &self.slots[l.slots.range()];
+            let pairs = &self.pairs[l.pairs.range()];
             // Literal residual dimensions (a reprojection's 2, the 3 and 6 of planar and
             // spatial pose graphs) let the compiler unroll the inlined kernel's dot products.
-            match l.m {
+            match l.m() {
                 2 => self.add(own, pairs, r, j, 2),
                 3 => self.add(own, pairs, r, j, 3),
                 6 => self.add(own, pairs, r, j, 6),
@@ -516,32 +697,59 @@ impl Target<'_> {
         let col = |c: usize| &j[c * m..(c + 1) * m];
         let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
         for slot in own {
-            if let Some(b) = slot.block {
+            if let Some(b) = slot.block() {
                 for i in 0..offs[b + 1] - offs[b] {
-                    self.gradient[offs[b] + i] += dot(col(slot.col + i), r);
+                    self.gradient[offs[b] + i] += dot(col(slot.col() + i), r);
                 }
             }
         }
+        // Each variable's own diagonal block is implied (no `Pair` stored for it).
+        for &slot in own {
+            self.block(col, (slot, slot), Place::Diagonal, 0);
+        }
         for p in pairs {
-            let (rs, cs) = (own[p.row_slot], own[p.col_slot]);
-            let (Some(bi), Some(bj)) = (rs.block, cs.block) else {
-                continue;
-            };
-            let (di, dj, oj) = (offs[bi + 1] - offs[bi], offs[bj + 1] - offs[bj], offs[bj]);
-            for k in 0..dj {
-                let jc = col(cs.col + k);
-                let ptr = self.col_ptr[oj + k];
-                // A diagonal block stores rows k.. of its column k; an off-diagonal one all
-                // of its rows, after the column's diagonal part and the blocks above it.
-                let (first, start) = if p.diagonal {
-                    (k, ptr)
-                } else {
-                    (0, ptr + (dj - k) + p.base)
-                };
-                let dst = &mut self.values[start..start + di - first];
-                for (i, v) in dst.iter_mut().enumerate() {
-                    *v += dot(col(rs.col + first + i), jc);
+            let slots = (own[p.row_slot as usize], own[p.col_slot as usize]);
+            self.block(col, slots, p.place, p.base as usize);
+        }
+    }
+
+    /// Adds J_rᵀ J_c to the block of H of the slots (r, c), stored at `place` and `base` (see
+    /// [`Pair`]); `col(k)` is column k of the factor's Jacobian.
+    #[inline(always)]
+    fn block<'j>(
+        &mut self,
+        col: impl Fn(usize) -> &'j [f64],
+        (rs, cs): (Slot, Slot),
+        place: Place,
+        base: usize,
+    ) {
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        let offs = self.offsets;
+        let (Some(bi), Some(bj)) = (rs.block(), cs.block()) else {
+            return;
+        };
+        let (di, dj, oj) = (offs[bi + 1] - offs[bi], offs[bj + 1] - offs[bj], offs[bj]);
+        for k in 0..dj {
+            let jc = col(cs.col() + k);
+            // A diagonal block stores rows k.. of its column k; an off-diagonal one all of its
+            // rows, after the column's diagonal part and the blocks above it; a split one is a
+            // dense block of its own.
+            let (first, dst) = match place {
+                Place::Diagonal => {
+                    let start = self.col_ptr[oj + k];
+                    (k, &mut self.values[start..start + di - k])
                 }
+                Place::Columns => {
+                    let start = self.col_ptr[oj + k] + (dj - k) + base;
+                    (0, &mut self.values[start..start + di])
+                }
+                Place::Split => {
+                    let start = base + k * di;
+                    (0, &mut self.split[start..start + di])
+                }
+            };
+            for (i, v) in dst.iter_mut().enumerate() {
+                *v += dot(col(rs.col() + first + i), jc);
             }
         }
     }

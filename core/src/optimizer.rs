@@ -236,7 +236,7 @@ impl<'a> Run<'a> {
                 s
             }
             _ => {
-                let s = Structure::new(problem, with_jac)?;
+                let s = Structure::for_solver(problem, with_jac, Some(&*core.solver))?;
                 core.solver.analyze(&s.h, s.jacobian.as_ref())?;
                 s
             }

@@ -6,7 +6,7 @@
 use nalgebra::DMatrix;
 use sextant_core::linear::{
     DenseSchur, IterativeSchur, LinearSolver, LinearSolverError, SchurOrdering, SparseCholesky,
-    SparseSchur, SparseSystem,
+    SparseSchur, SparseSystem, SplitBlocks,
 };
 
 /// xorshift64*: deterministic and dependency-free.
@@ -130,6 +130,68 @@ fn system(h: &DMatrix<f64>, dims: &[usize]) -> SparseSystem {
     s
 }
 
+/// `h` with the off-diagonal blocks between each of `blocks` and the others moved out of the
+/// compressed columns into [`SparseSystem::split`], as the optimiser stores them for a Schur
+/// solver.
+fn split(h: &SparseSystem, blocks: &[usize]) -> SparseSystem {
+    let offs = &h.block_offsets;
+    let block_of = |i: usize| offs.partition_point(|&o| o <= i) - 1;
+    let is_split = |b: usize| blocks.contains(&b);
+    let dim = |b: usize| offs[b + 1] - offs[b];
+    // (split block, partner) → H[partner, split] column-major.
+    let mut dense = std::collections::BTreeMap::<(usize, usize), Vec<f64>>::new();
+    let mut out = SparseSystem {
+        n: h.n,
+        col_ptr: vec![0],
+        block_offsets: offs.clone(),
+        ..Default::default()
+    };
+    for j in 0..h.n {
+        for p in h.col_ptr[j]..h.col_ptr[j + 1] {
+            let (i, v) = (h.row_idx[p], h.values[p]);
+            let (bi, bj) = (block_of(i), block_of(j));
+            if bi != bj && is_split(bi) != is_split(bj) {
+                // Entry (i, j) of H is entry (partner row, split column) of H[p, e] or its
+                // transpose.
+                let (e, partner, r, c) = if is_split(bj) {
+                    (bj, bi, i - offs[bi], j - offs[bj])
+                } else {
+                    (bi, bj, j - offs[bj], i - offs[bi])
+                };
+                let block = dense
+                    .entry((e, partner))
+                    .or_insert_with(|| vec![0.0; dim(partner) * dim(e)]);
+                block[c * dim(partner) + r] = v;
+            } else {
+                if i == j {
+                    out.diag.push(out.row_idx.len());
+                }
+                out.row_idx.push(i);
+                out.values.push(v);
+            }
+        }
+        out.col_ptr.push(out.row_idx.len());
+    }
+    let mut sb = SplitBlocks {
+        ptr: vec![0],
+        starts: vec![0],
+        ..Default::default()
+    };
+    let mut sorted = blocks.to_vec();
+    sorted.sort_unstable();
+    for e in sorted {
+        sb.blocks.push(e);
+        for ((_, partner), values) in dense.range((e, 0)..(e + 1, 0)) {
+            sb.partners.push(*partner);
+            sb.values.extend(values);
+            sb.starts.push(sb.values.len());
+        }
+        sb.ptr.push(sb.partners.len());
+    }
+    out.split = sb;
+    out
+}
+
 fn solve(
     solver: &mut dyn LinearSolver,
     h: &SparseSystem,
@@ -184,6 +246,49 @@ fn schur_steps_match_sparse_cholesky() {
                 }
             }
         }
+    }
+}
+
+/// With the points' couplings stored as split blocks (as the optimiser stores them for a
+/// Schur solver) the steps are the same, the products with H are unchanged, and the solvers
+/// that factorise H itself refuse the system.
+#[test]
+fn split_blocks_give_the_same_step_and_products() {
+    for interleave in [false, true] {
+        let b = bundle(6, 40, interleave, 21 + interleave as u64);
+        let whole = system(&b.h, &b.dims);
+        let h = split(&whole, &b.points);
+        assert!(!h.split.is_empty() && h.values.len() < whole.values.len());
+        let mut rng = Rng(5);
+        let v: Vec<f64> = (0..h.n).map(|_| rng.uniform()).collect();
+        let (mut a, mut c) = (vec![0.0; h.n], vec![0.0; h.n]);
+        whole.mul_vec(&v, &mut a);
+        h.mul_vec(&v, &mut c);
+        assert!(max_rel_diff(&c, &a) < 1e-12, "mul_vec");
+        let (qa, qc) = (whole.quadratic_form(&v), h.quadratic_form(&v));
+        assert!((qa - qc).abs() <= 1e-12 * qa.abs(), "{qa} against {qc}");
+        let damping: Vec<f64> = h.diag.iter().map(|&p| 1e-3 * h.values[p]).collect();
+        let reference = solve(&mut SparseCholesky::default(), &whole, &damping, &v);
+        for ordering in [SchurOrdering::Auto, SchurOrdering::Blocks(b.points.clone())] {
+            for mut solver in schur_solvers(ordering.clone()) {
+                let x = solve(solver.as_mut(), &h, &damping, &v);
+                let diff = max_rel_diff(&x, &reference);
+                assert!(diff < 1e-9, "{} ({ordering:?}): {diff:e}", solver.name());
+            }
+        }
+        assert!(matches!(
+            SparseCholesky::default().analyze(&h, None),
+            Err(LinearSolverError::Invalid(m)) if m.contains("split")
+        ));
+        // Split blocks must be eliminated ones: here the cameras are eliminated instead.
+        let cameras: Vec<usize> = (0..b.dims.len())
+            .filter(|k| !b.points.contains(k))
+            .collect();
+        let mut s = DenseSchur::new(SchurOrdering::Blocks(cameras));
+        assert!(matches!(
+            s.analyze(&h, None),
+            Err(LinearSolverError::Invalid(m)) if m.contains("not eliminated")
+        ));
     }
 }
 

@@ -76,6 +76,18 @@ pub(super) fn check_compressed_columns(
 /// Checks the invariants documented on [`SparseSystem`], so that faer (which panics on a
 /// malformed pattern) only ever sees valid input.
 pub(super) fn check_system(h: &SparseSystem) -> Result<(), LinearSolverError> {
+    if !h.split.is_empty() {
+        return Err(LinearSolverError::Invalid(
+            "the system keeps split blocks outside its compressed columns \
+             (SparseSystem::split), which only the Schur solvers read"
+                .into(),
+        ));
+    }
+    check_columns(h)
+}
+
+/// [`check_system`] without the check that no block is split: the compressed columns only.
+pub(super) fn check_columns(h: &SparseSystem) -> Result<(), LinearSolverError> {
     let n = h.n;
     let invalid = |msg: String| Err(LinearSolverError::Invalid(msg));
     check_compressed_columns("", n, &h.col_ptr, &h.row_idx, &h.values)?;

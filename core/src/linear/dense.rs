@@ -92,6 +92,50 @@ impl DenseCholesky {
         for (j, d) in damping.iter().enumerate() {
             self.a[j * n + j] += d;
         }
+        self.factor_in_place()
+    }
+
+    /// For a caller that assembles the matrix itself (the dense Schur complement): sizes the
+    /// scratch for n × n and keeps no matrix of its own (see
+    /// [`factorize_swapped`](Self::factorize_swapped)).
+    pub(super) fn prepare(&mut self, n: usize) -> Result<(), LinearSolverError> {
+        self.factored = false;
+        self.n = n;
+        self.a = Vec::new();
+        self.mem = scratch(Self::scratch_req(n, 1))?;
+        self.mem_rhs_cols = 1;
+        Ok(())
+    }
+
+    /// Factorises the column-major n × n matrix `a` (its lower triangle) where it is, by
+    /// swapping it in as the solver's matrix; `a` receives the solver's previous buffer.
+    /// [`release`](Self::release) swaps it back out: one n × n buffer instead of a copy.
+    ///
+    /// # Errors
+    /// As [`factorize`](Self::factorize); `a` must have n² entries.
+    pub(super) fn factorize_swapped(&mut self, a: &mut Vec<f64>) -> Result<(), LinearSolverError> {
+        self.factored = false;
+        if Some(a.len()) != self.n.checked_mul(self.n) {
+            return Err(LinearSolverError::Invalid(format!(
+                "the matrix has {} entries, expected n² for n = {}",
+                a.len(),
+                self.n
+            )));
+        }
+        std::mem::swap(&mut self.a, a);
+        self.factor_in_place()
+    }
+
+    /// Swaps the buffer given to [`factorize_swapped`](Self::factorize_swapped) back into
+    /// `a` (the factor is gone with it).
+    pub(super) fn release(&mut self, a: &mut Vec<f64>) {
+        std::mem::swap(&mut self.a, a);
+        self.factored = false;
+    }
+
+    /// LLᵀ of `a` in place.
+    fn factor_in_place(&mut self) -> Result<(), LinearSolverError> {
+        let n = self.n;
         let a = MatMut::from_column_major_slice_mut(&mut self.a, n, n);
         llt::factor::cholesky_in_place(
             a,

@@ -4,7 +4,11 @@
 //! robustified) into a [`SparseSystem`] whose pattern stays fixed while the problem's structure
 //! does; solvers analyse the pattern once in [`LinearSolver::analyze`] and refactorise the values
 //! in every [`LinearSolver::solve`]. A solver that works on the Jacobian itself (QR) asks for it
-//! with [`LinearSolver::needs_jacobian`] and receives a [`JacobianSystem`] too.
+//! with [`LinearSolver::needs_jacobian`] and receives a [`JacobianSystem`] too. A solver that
+//! eliminates blocks (the Schur solvers) names them in [`LinearSolver::split_blocks`], and
+//! their couplings to the other blocks arrive as dense blocks in [`SparseSystem::split`]
+//! instead of in the compressed columns: in bundle adjustment that is most of H, stored
+//! without a row index per entry.
 
 mod cholesky;
 mod dense;
@@ -84,6 +88,64 @@ pub struct SparseSystem {
     pub diag: Vec<usize>,
     /// Offsets of the variable blocks: block k spans `block_offsets[k]..block_offsets[k + 1]`.
     pub block_offsets: Vec<usize>,
+    /// The off-diagonal blocks of the split blocks, kept outside the compressed columns
+    /// (empty unless the solver asked for them with [`LinearSolver::split_blocks`]).
+    pub split: SplitBlocks,
+}
+
+/// Off-diagonal blocks of H stored block by block instead of in the compressed columns: every
+/// block H[p, e] between a *split* block e and another block p (itself not split), for the
+/// solvers that eliminate the split blocks ([`DenseSchur`], [`SparseSchur`],
+/// [`IterativeSchur`]).
+///
+/// In bundle adjustment these are the couplings W between points and cameras, most of H's
+/// entries: stored as dense blocks they need no row index each (half of their memory in the
+/// compressed columns), and a point's blocks are one contiguous slice that the Schur
+/// solvers read in place.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SplitBlocks {
+    /// The split blocks, increasing.
+    pub blocks: Vec<usize>,
+    /// Split block `blocks[k]`'s couplings are `ptr[k]..ptr[k + 1]` (length `blocks.len() + 1`
+    /// when not empty).
+    pub ptr: Vec<usize>,
+    /// The other block p of each coupling, increasing within a split block.
+    pub partners: Vec<usize>,
+    /// Where each coupling's H[p, e] (dim(p) × dim(e), column-major) starts in `values`
+    /// (length `partners.len() + 1`: the last entry is `values.len()`).
+    pub starts: Vec<usize>,
+    /// The blocks' values, one coupling after the other.
+    pub values: Vec<f64>,
+}
+
+impl SplitBlocks {
+    /// Whether no block is split.
+    pub fn is_empty(&self) -> bool {
+        self.blocks.is_empty()
+    }
+
+    /// The couplings: (split block e, other block p, H[p, e]'s values).
+    pub fn couplings(&self) -> impl Iterator<Item = (usize, usize, &[f64])> + '_ {
+        self.blocks.iter().enumerate().flat_map(move |(k, &e)| {
+            (self.ptr[k]..self.ptr[k + 1]).map(move |c| {
+                (
+                    e,
+                    self.partners[c],
+                    &self.values[self.starts[c]..self.starts[c + 1]],
+                )
+            })
+        })
+    }
+}
+
+/// The block structure of a problem's H, for [`LinearSolver::split_blocks`]: the blocks'
+/// dimensions and, for every block b, the blocks a > b that share a factor with it.
+#[derive(Clone, Copy, Debug)]
+pub struct BlockPattern<'a> {
+    /// The tangent dimension of each block.
+    pub dims: &'a [usize],
+    /// `below[b]`: the blocks a > b with an entry H[a, b], increasing.
+    pub below: &'a [Vec<usize>],
 }
 
 impl SparseSystem {
@@ -100,6 +162,27 @@ impl SparseSystem {
                 }
             }
         }
+        for (col, rows, b) in self.split_columns() {
+            let mut back = 0.0;
+            for ((yi, xi), v) in y[rows.clone()].iter_mut().zip(&x[rows]).zip(b) {
+                *yi += v * x[col];
+                back += v * xi;
+            }
+            y[col] += back;
+        }
+    }
+
+    /// The columns of the split blocks: for each coupling H[p, e] and each scalar column c of
+    /// e, (c, the scalar rows of p, the column's values).
+    fn split_columns(&self) -> impl Iterator<Item = (usize, std::ops::Range<usize>, &[f64])> {
+        let offs = &self.block_offsets;
+        self.split.couplings().flat_map(move |(e, p, block)| {
+            let rows = offs[p]..offs[p + 1];
+            let dp = rows.len();
+            (offs[e]..offs[e + 1])
+                .zip(block.chunks_exact(dp))
+                .map(move |(col, b)| (col, rows.clone(), b))
+        })
     }
 
     /// xᵀ A x for the symmetric matrix whose lower triangle this is: one pass over the stored
@@ -120,6 +203,10 @@ impl SparseSystem {
             let d = self.values[self.diag[j]] * x[j];
             diagonal += d * xj;
             off += (column - d) * xj;
+        }
+        for (col, rows, b) in self.split_columns() {
+            let column: f64 = b.iter().zip(&x[rows]).map(|(v, xi)| v * xi).sum();
+            off += column * x[col];
         }
         diagonal + 2.0 * off
     }
@@ -185,6 +272,15 @@ pub trait LinearSolver: Send {
     /// Whether [`solve`](LinearSolver::solve) needs the [`JacobianSystem`].
     fn needs_jacobian(&self) -> bool {
         false
+    }
+    /// The blocks whose off-diagonal blocks this solver reads from [`SparseSystem::split`]
+    /// rather than from the compressed columns, chosen from the problem's block `pattern`
+    /// when its structure is built, before [`analyze`](LinearSolver::analyze). None (the
+    /// default) for solvers that factorise H as it is; the Schur solvers split the blocks
+    /// they eliminate.
+    fn split_blocks(&self, pattern: &BlockPattern<'_>) -> Vec<usize> {
+        let _ = pattern;
+        Vec::new()
     }
     /// Analyses the sparsity pattern (ordering, symbolic factorisation).
     fn analyze(

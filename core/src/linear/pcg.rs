@@ -184,6 +184,7 @@ pub(super) fn cholesky_in_place(a: &mut [f64], s: usize) -> Result<(), usize> {
 }
 
 /// z ← L⁻¹ z with the factor from [`cholesky_in_place`].
+#[inline]
 pub(super) fn forward_substitute(l: &[f64], s: usize, z: &mut [f64]) {
     for j in 0..s {
         z[j] /= l[j * s + j];
@@ -194,6 +195,7 @@ pub(super) fn forward_substitute(l: &[f64], s: usize, z: &mut [f64]) {
 }
 
 /// z ← L⁻ᵀ z with the factor from [`cholesky_in_place`].
+#[inline]
 pub(super) fn backward_substitute(l: &[f64], s: usize, z: &mut [f64]) {
     for j in (0..s).rev() {
         for i in j + 1..s {
@@ -204,6 +206,7 @@ pub(super) fn backward_substitute(l: &[f64], s: usize, z: &mut [f64]) {
 }
 
 /// Solves L Lᵀ z = z in place with the factor from [`cholesky_in_place`].
+#[inline]
 pub(super) fn cholesky_solve(l: &[f64], s: usize, z: &mut [f64]) {
     forward_substitute(l, s, z);
     backward_substitute(l, s, z);

@@ -21,12 +21,12 @@
 //! eliminated blocks go into C, the others into A, so the step is exactly that of the full
 //! damped system.
 
-use super::SparseSystem;
-use super::cholesky::{check_damping, check_rhs, check_system};
+use super::cholesky::{check_columns, check_damping, check_rhs};
 use super::pcg::{
     CgOutcome, CgWork, backward_substitute, cholesky_in_place, cholesky_solve, conjugate_gradients,
     forward_substitute,
 };
+use super::{BlockPattern, SparseSystem};
 use super::{DenseCholesky, JacobianSystem, LinearSolver, LinearSolverError, SparseCholesky};
 
 /// Which variable blocks (the blocks of [`SparseSystem::block_offsets`]) a Schur solver
@@ -55,10 +55,12 @@ struct Eliminated {
     c_off: usize,
     /// Its couplings: `couplings[first..last]`, sorted by kept block.
     couplings: (usize, usize),
-    /// Its part of `w` (its couplings' blocks one after the other), also when `w` is not kept.
+    /// Its place in the W of all eliminated blocks (its couplings' blocks one after the
+    /// other): the numbering of the couplings' `w_off`; no such buffer is kept.
     w_range: (usize, usize),
-    /// Its runs of W: `w_runs[first..last]`.
+    /// Its runs of W: `w_runs[first..last]` and `split_runs[first..last]`.
     w_runs: (usize, usize),
+    split_runs: (usize, usize),
 }
 
 /// A block of W: the entries between a kept block and an eliminated one.
@@ -66,7 +68,8 @@ struct Eliminated {
 struct Coupling {
     /// The kept block, numbered among the kept blocks.
     kept: usize,
-    /// Start of its W (dim(kept) × dim(eliminated), column-major) in `Elimination::w`.
+    /// Start of its W (dim(kept) × dim(eliminated), column-major) in the W of all
+    /// eliminated blocks (see [`Eliminated::w_range`]).
     w_off: usize,
 }
 
@@ -83,21 +86,22 @@ struct Run {
     owner: usize,
 }
 
-/// Appends entry `src` of H's values, bound for slot `dst` of eliminated block `owner`'s
-/// part of `c` or `w`, to `runs`: it extends the last run when it follows it in both.
-fn push_entry(runs: &mut Vec<Run>, src: usize, dst: usize, owner: usize) {
+/// Appends the `len` entries from `src` on of H's values (or of its split values), bound for
+/// slots `dst..` of eliminated block `owner`'s part of `c` or `w`, to `runs`: it extends the
+/// last run when they follow it in both.
+fn push_run(runs: &mut Vec<Run>, (src, dst, len): (usize, usize, usize), owner: usize) {
     if let Some(last) = runs.last_mut()
         && last.owner == owner
         && last.src + last.len == src
         && last.dst + last.len == dst
     {
-        last.len += 1;
+        last.len += len;
         return;
     }
     runs.push(Run {
         src,
         dst,
-        len: 1,
+        len,
         owner,
     });
 }
@@ -120,22 +124,22 @@ struct Elimination {
     /// Where the entries of C sit in H: runs of entries consecutive in H's values and in `c`
     /// alike.
     c_runs: Vec<Run>,
-    /// The same for W, sorted by their place in `w` (so each eliminated block's are
-    /// together). A point's column in H holds its rows of C and then one run per camera that
-    /// sees it, so the runs are ten times fewer than the entries.
+    /// The same for the W in H's compressed columns, sorted by their place in an eliminated
+    /// block's W (so each block's are together). A point's column in H holds its rows of C
+    /// and then one run per camera that sees it, so the runs are ten times fewer than the
+    /// entries.
     w_runs: Vec<Run>,
-    /// Whether the runs fill every entry of `c` and `w`, so nothing needs zeroing first.
+    /// The same for the W in H's split blocks ([`SparseSystem::split`]), whose `src` index
+    /// the split values: one run per eliminated block, which is then read in place.
+    split_runs: Vec<Run>,
+    /// The length of H's split values the pattern was analysed for.
+    split_len: usize,
+    /// Whether the runs fill every entry of `c` and of every W, so nothing needs zeroing.
     runs_cover: bool,
-    /// Whether `w` keeps every Y block between solves (for the products of conjugate
-    /// gradients) or each block's Y is made from H when used (no copy of W: the explicit
-    /// solvers use each Y a few times, and W is the largest part of a bundle adjustment's H).
-    keep_y: bool,
     /// The entries of A, row ≥ column.
     kept_entries: Vec<KeptEntry>,
     /// The eliminated blocks' C, then their Cholesky factors L.
     c: Vec<f64>,
-    /// Y = W L⁻ᵀ of every coupling when `keep_y`, else empty.
-    w: Vec<f64>,
     /// L⁻¹ b_z of the current solve, the eliminated blocks one after the other.
     z: Vec<f64>,
     /// Start of each eliminated block in `z`.
@@ -145,6 +149,55 @@ struct Elimination {
 /// The stored entries of `h`'s lower triangle: (row, column, index in its values).
 fn stored_entries(h: &SparseSystem) -> impl Iterator<Item = (usize, usize, usize)> + '_ {
     (0..h.n).flat_map(move |j| (h.col_ptr[j]..h.col_ptr[j + 1]).map(move |p| (h.row_idx[p], j, p)))
+}
+
+/// Checks the invariants documented on [`super::SplitBlocks`] against `h`'s blocks.
+fn check_split(h: &SparseSystem, blocks: &Blocks) -> Result<(), LinearSolverError> {
+    let split = &h.split;
+    let invalid = |msg: String| Err(LinearSolverError::Invalid(format!("split blocks: {msg}")));
+    if split.is_empty() {
+        return if split.partners.is_empty() && split.values.is_empty() {
+            Ok(())
+        } else {
+            invalid("couplings without split blocks".into())
+        };
+    }
+    let nb = blocks.count();
+    if split.blocks.windows(2).any(|w| w[0] >= w[1]) || split.blocks.last() >= Some(&nb) {
+        return invalid(format!("the blocks must increase and be below {nb}"));
+    }
+    let couplings = split.partners.len();
+    if split.ptr.len() != split.blocks.len() + 1
+        || split.ptr.first() != Some(&0)
+        || split.ptr.last() != Some(&couplings)
+        || split.ptr.windows(2).any(|w| w[0] > w[1])
+    {
+        return invalid("ptr must rise from 0 to the number of couplings".into());
+    }
+    if split.starts.len() != couplings + 1
+        || split.starts.first() != Some(&0)
+        || split.starts.last() != Some(&split.values.len())
+    {
+        return invalid("starts must run from 0 to the length of values".into());
+    }
+    for (k, &e) in split.blocks.iter().enumerate() {
+        let partners = &split.partners[split.ptr[k]..split.ptr[k + 1]];
+        if partners.windows(2).any(|w| w[0] >= w[1]) || partners.iter().any(|&p| p >= nb || p == e)
+        {
+            return invalid(format!(
+                "the partners of block {e} must increase, be below {nb} and differ from it"
+            ));
+        }
+        for c in split.ptr[k]..split.ptr[k + 1] {
+            let len = split.starts[c + 1].checked_sub(split.starts[c]);
+            if len != Some(blocks.dim(split.partners[c]) * blocks.dim(e)) {
+                return invalid(format!(
+                    "coupling {c} of block {e} must hold dim(partner) × dim(block) values"
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// H's variable blocks: their scalar offsets and each scalar's block.
@@ -185,46 +238,84 @@ impl Blocks {
         self.offsets[b + 1] - self.offsets[b]
     }
 
-    /// Which blocks `ordering` eliminates: for [`SchurOrdering::Auto`], every block smaller
-    /// than all of its neighbours.
+    /// Which blocks `ordering` eliminates (see [`eliminated_blocks`]), from the entries of
+    /// `h`'s compressed columns and its split blocks.
     fn to_eliminate(
         &self,
         h: &SparseSystem,
         ordering: &SchurOrdering,
     ) -> Result<Vec<bool>, LinearSolverError> {
-        let nb = self.count();
-        let mut eliminate = vec![false; nb];
-        match ordering {
-            SchurOrdering::Auto => {
-                let mut smallest_neighbour = vec![usize::MAX; nb];
-                for (i, j, _) in stored_entries(h) {
-                    let (bi, bj) = (self.block_of[i], self.block_of[j]);
-                    if bi != bj {
-                        smallest_neighbour[bi] = smallest_neighbour[bi].min(self.dim(bj));
-                        smallest_neighbour[bj] = smallest_neighbour[bj].min(self.dim(bi));
-                    }
-                }
-                for b in 0..nb {
-                    eliminate[b] = smallest_neighbour[b] > self.dim(b);
+        let dims: Vec<usize> = (0..self.count()).map(|b| self.dim(b)).collect();
+        let stored = stored_entries(h).map(|(i, j, _)| (self.block_of[i], self.block_of[j]));
+        let split = h.split.couplings().map(|(e, p, _)| (e, p));
+        eliminated_blocks(&dims, stored.chain(split), ordering)
+    }
+}
+
+/// Which of the blocks of dimensions `dims` `ordering` eliminates, `edges` the pairs of
+/// blocks that share an entry of H (pairs of a block with itself are ignored): for
+/// [`SchurOrdering::Auto`], every block smaller than all of its neighbours.
+fn eliminated_blocks(
+    dims: &[usize],
+    edges: impl Iterator<Item = (usize, usize)>,
+    ordering: &SchurOrdering,
+) -> Result<Vec<bool>, LinearSolverError> {
+    let nb = dims.len();
+    let mut eliminate = vec![false; nb];
+    match ordering {
+        SchurOrdering::Auto => {
+            let mut smallest_neighbour = vec![usize::MAX; nb];
+            for (bi, bj) in edges {
+                if bi != bj {
+                    smallest_neighbour[bi] = smallest_neighbour[bi].min(dims[bj]);
+                    smallest_neighbour[bj] = smallest_neighbour[bj].min(dims[bi]);
                 }
             }
-            SchurOrdering::Blocks(blocks) => {
-                for &b in blocks {
-                    if b >= nb {
-                        return Err(LinearSolverError::Invalid(format!(
-                            "block {b} to eliminate is outside the system's {nb} blocks"
-                        )));
-                    }
-                    if std::mem::replace(&mut eliminate[b], true) {
-                        return Err(LinearSolverError::Invalid(format!(
-                            "block {b} is listed twice for elimination"
-                        )));
-                    }
+            for b in 0..nb {
+                eliminate[b] = smallest_neighbour[b] > dims[b];
+            }
+        }
+        SchurOrdering::Blocks(blocks) => {
+            for &b in blocks {
+                if b >= nb {
+                    return Err(LinearSolverError::Invalid(format!(
+                        "block {b} to eliminate is outside the system's {nb} blocks"
+                    )));
+                }
+                if std::mem::replace(&mut eliminate[b], true) {
+                    return Err(LinearSolverError::Invalid(format!(
+                        "block {b} is listed twice for elimination"
+                    )));
                 }
             }
         }
-        Ok(eliminate)
     }
+    Ok(eliminate)
+}
+
+/// The blocks a Schur solver with `ordering` eliminates in a problem of block structure
+/// `pattern`: [`LinearSolver::split_blocks`] of the three, so that the couplings W of the
+/// eliminated blocks are stored as dense blocks outside H's compressed columns. An ordering
+/// that is invalid for the pattern splits nothing, and `analyze` reports it.
+fn split_for(ordering: &SchurOrdering, pattern: &BlockPattern<'_>) -> Vec<usize> {
+    let edges = pattern
+        .below
+        .iter()
+        .enumerate()
+        .flat_map(|(b, rows)| rows.iter().map(move |&a| (a, b)));
+    match eliminated_blocks(pattern.dims, edges, ordering) {
+        Ok(eliminate) => (0..eliminate.len()).filter(|&b| eliminate[b]).collect(),
+        Err(_) => Vec::new(),
+    }
+}
+
+/// Where H's entries go: runs into C, runs of W from the compressed columns and from the
+/// split blocks, and the entries of A.
+struct Destinations {
+    c_runs: Vec<Run>,
+    w_runs: Vec<Run>,
+    split_runs: Vec<Run>,
+    kept_entries: Vec<KeptEntry>,
 }
 
 /// The kept blocks numbered in the reduced system and the eliminated ones in C.
@@ -265,6 +356,7 @@ impl Numbering {
                     couplings: (0, 0),
                     w_range: (0, 0),
                     w_runs: (0, 0),
+                    split_runs: (0, 0),
                 });
                 out.c_len += dim * dim;
             } else {
@@ -308,6 +400,22 @@ impl Numbering {
                 pairs.pop();
             }
         }
+        for (e, p, _) in h.split.couplings() {
+            match (eliminate[e], eliminate[p]) {
+                (true, false) => pairs.push((self.elim_index[e], self.kept_block[p])),
+                (false, _) => {
+                    return Err(LinearSolverError::Invalid(format!(
+                        "block {e} is split (SparseSystem::split) but not eliminated"
+                    )));
+                }
+                (true, true) => {
+                    return Err(LinearSolverError::Invalid(format!(
+                        "blocks {e} and {p} are both eliminated but share a split block of H; \
+                         the eliminated blocks must be unconnected"
+                    )));
+                }
+            }
+        }
         pairs.sort_unstable();
         pairs.dedup();
         let mut couplings = Vec::with_capacity(pairs.len());
@@ -334,7 +442,7 @@ impl Numbering {
         blocks: &Blocks,
         eliminate: &[bool],
         couplings: &[Coupling],
-    ) -> (Vec<Run>, Vec<Run>, Vec<KeptEntry>) {
+    ) -> Destinations {
         let coupling_of = |e: usize, kept: usize| {
             let (first, last) = self.eliminated[e].couplings;
             let found = couplings[first..last].partition_point(|c| c.kept < kept);
@@ -348,22 +456,21 @@ impl Numbering {
             match (eliminate[bi], eliminate[bj]) {
                 (true, true) => {
                     let e = &self.eliminated[self.elim_index[bi]];
-                    push_entry(
+                    push_run(
                         &mut c_runs,
-                        p,
-                        e.c_off + lj * e.dim + li,
+                        (p, e.c_off + lj * e.dim + li, 1),
                         self.elim_index[bi],
                     );
                 }
                 (false, true) => {
                     let (e, kept) = (self.elim_index[bj], self.kept_block[bi]);
                     let c = coupling_of(e, kept);
-                    push_entry(&mut w_runs, p, c.w_off + lj * blocks.dim(bi) + li, e);
+                    push_run(&mut w_runs, (p, c.w_off + lj * blocks.dim(bi) + li, 1), e);
                 }
                 (true, false) => {
                     let (e, kept) = (self.elim_index[bi], self.kept_block[bj]);
                     let c = coupling_of(e, kept);
-                    push_entry(&mut w_runs, p, c.w_off + li * blocks.dim(bj) + lj, e);
+                    push_run(&mut w_runs, (p, c.w_off + li * blocks.dim(bj) + lj, 1), e);
                 }
                 (false, false) => {
                     kept_entries.push((self.reduced_index[i], self.reduced_index[j], p));
@@ -373,30 +480,51 @@ impl Numbering {
         w_runs.sort_unstable_by_key(|r| r.dst);
         c_runs.shrink_to_fit();
         w_runs.shrink_to_fit();
-        (c_runs, w_runs, kept_entries)
+        // The split blocks follow their partners in increasing order, as the couplings do,
+        // so an eliminated block's couplings merge into one run.
+        let mut split_runs = Vec::new();
+        for (k, &b) in h.split.blocks.iter().enumerate() {
+            let e = self.elim_index[b];
+            for c in h.split.ptr[k]..h.split.ptr[k + 1] {
+                let (start, end) = (h.split.starts[c], h.split.starts[c + 1]);
+                let coupling = coupling_of(e, self.kept_block[h.split.partners[c]]);
+                push_run(&mut split_runs, (start, coupling.w_off, end - start), e);
+            }
+        }
+        split_runs.sort_unstable_by_key(|r| r.dst);
+        Destinations {
+            c_runs,
+            w_runs,
+            split_runs,
+            kept_entries,
+        }
     }
 }
 
 impl Elimination {
-    /// Partitions the pattern of `h` for `ordering`; `keep_y` as [`Elimination::keep_y`].
-    fn new(
-        h: &SparseSystem,
-        ordering: &SchurOrdering,
-        keep_y: bool,
-    ) -> Result<Self, LinearSolverError> {
-        check_system(h)?;
+    /// Partitions the pattern of `h` for `ordering`.
+    fn new(h: &SparseSystem, ordering: &SchurOrdering) -> Result<Self, LinearSolverError> {
+        check_columns(h)?;
         let blocks = Blocks::of(h)?;
+        check_split(h, &blocks)?;
         let eliminate = blocks.to_eliminate(h, ordering)?;
         let mut numbering = Numbering::new(&blocks, &eliminate);
         let (couplings, w_len) = numbering.couplings(h, &blocks, &eliminate)?;
-        let (c_runs, w_runs, kept_entries) =
-            numbering.destinations(h, &blocks, &eliminate, &couplings);
+        let Destinations {
+            c_runs,
+            w_runs,
+            split_runs,
+            kept_entries,
+        } = numbering.destinations(h, &blocks, &eliminate, &couplings);
+        let range_of = |runs: &[Run], (first, last): (usize, usize)| {
+            (
+                runs.partition_point(|r| r.dst < first),
+                runs.partition_point(|r| r.dst < last),
+            )
+        };
         for e in &mut numbering.eliminated {
-            let (first, last) = e.w_range;
-            e.w_runs = (
-                w_runs.partition_point(|r| r.dst < first),
-                w_runs.partition_point(|r| r.dst < last),
-            );
+            e.w_runs = range_of(&w_runs, e.w_range);
+            e.split_runs = range_of(&split_runs, e.w_range);
         }
         // Every entry of C lies in H's lower triangle or mirrors one there; only the stored
         // ones are copied, so C is filled when its lower triangles are.
@@ -406,7 +534,8 @@ impl Elimination {
             .map(|e| e.dim * (e.dim + 1) / 2)
             .sum();
         let stored = |runs: &[Run]| runs.iter().map(|r| r.len).sum::<usize>();
-        let runs_cover = stored(&c_runs) == c_stored && stored(&w_runs) == w_len;
+        let runs_cover =
+            stored(&c_runs) == c_stored && stored(&w_runs) + stored(&split_runs) == w_len;
         let Numbering {
             reduced_index,
             kept_offsets,
@@ -435,11 +564,11 @@ impl Elimination {
             h_len: h.values.len(),
             c_runs,
             w_runs,
+            split_runs,
+            split_len: h.split.values.len(),
             runs_cover,
-            keep_y,
             kept_entries,
             c: vec![0.0; c_len],
-            w: vec![0.0; if keep_y { w_len } else { 0 }],
             z: vec![0.0; z_len],
             z_off,
         })
@@ -460,15 +589,14 @@ impl Elimination {
         self.kept_offsets[k]..self.kept_offsets[k + 1]
     }
 
-    /// Fills C (damped) and W from `h`, factorises every C_e = L Lᵀ, turns W_e into
-    /// Y_e = W_e L⁻ᵀ and computes L⁻¹ b_z.
+    /// Fills C (damped) from `h`, factorises every C_e = L Lᵀ and computes L⁻¹ b_z.
     fn factorize(
         &mut self,
         h: &SparseSystem,
         damping: &[f64],
         rhs: &[f64],
     ) -> Result<(), LinearSolverError> {
-        if h.n != self.n || h.values.len() != self.h_len {
+        if h.n != self.n || h.values.len() != self.h_len || h.split.values.len() != self.split_len {
             return Err(LinearSolverError::Invalid(
                 "the system's pattern differs from the analysed one; call analyze again".into(),
             ));
@@ -497,13 +625,6 @@ impl Elimination {
             z.copy_from_slice(&rhs[block.start..block.start + s]);
             forward_substitute(l, s, z);
         }
-        if self.keep_y {
-            let mut w = std::mem::take(&mut self.w);
-            for (e, block) in self.eliminated.iter().enumerate() {
-                self.make_y(h, e, &mut w[block.w_range.0..block.w_range.1]);
-            }
-            self.w = w;
-        }
         Ok(())
     }
 
@@ -521,6 +642,28 @@ impl Elimination {
                 &h.values[r.src..r.src + r.len],
             );
         }
+        for r in &self.split_runs[block.split_runs.0..block.split_runs.1] {
+            out[r.dst - base..r.dst - base + r.len]
+                .copy_from_slice(&h.split.values[r.src..r.src + r.len]);
+        }
+    }
+
+    /// Eliminated block `e`'s W blocks as [`gather_w`](Self::gather_w) lays them out: read
+    /// in place when they are one split run (bundle adjustment through the optimiser), else
+    /// gathered into `scratch`.
+    fn block_w<'a>(&self, h: &'a SparseSystem, e: usize, scratch: &'a mut Vec<f64>) -> &'a [f64] {
+        let block = &self.eliminated[e];
+        let (first, last) = block.w_range;
+        if let [r] = &self.split_runs[block.split_runs.0..block.split_runs.1]
+            && block.w_runs.0 == block.w_runs.1
+            && r.len == last - first
+        {
+            return &h.split.values[r.src..r.src + r.len];
+        }
+        scratch.clear();
+        scratch.resize(last - first, 0.0);
+        self.gather_w(h, e, scratch);
+        scratch
     }
 
     /// Eliminated block `e`'s Y blocks Y = W L⁻ᵀ, its couplings' one after the other, into
@@ -544,13 +687,10 @@ impl Elimination {
         }
     }
 
-    /// Eliminated block `e`'s Y blocks (as [`make_y`](Self::make_y) lays them out): the kept
-    /// ones, or made from `h` into `scratch`.
-    fn block_y<'a>(&'a self, h: &SparseSystem, e: usize, scratch: &'a mut Vec<f64>) -> &'a [f64] {
+    /// Eliminated block `e`'s Y blocks (as [`make_y`](Self::make_y) lays them out), made
+    /// from `h` into `scratch`.
+    fn block_y<'a>(&self, h: &SparseSystem, e: usize, scratch: &'a mut Vec<f64>) -> &'a [f64] {
         let (first, last) = self.eliminated[e].w_range;
-        if self.keep_y {
-            return &self.w[first..last];
-        }
         scratch.clear();
         scratch.resize(last - first, 0.0);
         self.make_y(h, e, scratch);
@@ -629,28 +769,18 @@ impl Elimination {
             let block = &self.eliminated[e];
             let s = block.dim;
             let out = &mut x[block.start..block.start + s];
-            // With the Y blocks kept, L⁻¹ Wᵀ x_y = Yᵀ x_y; without, Wᵀ x_y is read from H's W
-            // and L⁻¹ applied once, instead of a triangular solve per coupling.
-            let (ys, from_w) = if self.keep_y {
-                (self.block_y(h, e, scratch), false)
-            } else {
-                let (first, last) = block.w_range;
-                scratch.clear();
-                scratch.resize(last - first, 0.0);
-                self.gather_w(h, e, scratch);
-                (&scratch[..], true)
-            };
+            // Wᵀ x_y is read from H's W and L⁻¹ applied once, instead of a triangular solve
+            // per coupling to make Y.
+            let ws = self.block_w(h, e, scratch);
             out.fill(0.0);
             for c in couplings {
-                let (y, dk) = self.y(ys, e, c, s);
+                let (w, dk) = self.y(ws, e, c, s);
                 let xk = &reduced[self.kept_range(c.kept)];
                 for (t, o) in out.iter_mut().enumerate() {
-                    *o += dot(&y[t * dk..(t + 1) * dk], xk);
+                    *o += dot(&w[t * dk..(t + 1) * dk], xk);
                 }
             }
-            if from_w {
-                forward_substitute(l, s, out);
-            }
+            forward_substitute(l, s, out);
             for (o, z) in out
                 .iter_mut()
                 .zip(&self.z[self.z_off[e]..self.z_off[e] + s])
@@ -661,8 +791,9 @@ impl Elimination {
         }
     }
 
-    /// y ← y − Σ_e Y_e Y_eᵀ x: the Schur term W C⁻¹ Wᵀ applied to the reduced vector x
-    /// (`t` and `scratch` are scratch).
+    /// y ← y − Σ_e W_e C_e⁻¹ W_eᵀ x: the Schur term applied to the reduced vector x, with
+    /// W read from H and C_e⁻¹ applied to a vector of the block's size by its factor
+    /// (`t` and `scratch` are scratch): no copy of W or Y is kept between products.
     fn subtract_schur_product(
         &self,
         h: &SparseSystem,
@@ -670,20 +801,27 @@ impl Elimination {
         y: &mut [f64],
         (t, scratch): (&mut Vec<f64>, &mut Vec<f64>),
     ) {
-        for (e, _, couplings) in self.blocks() {
+        for (e, l, couplings) in self.blocks() {
             let s = self.eliminated[e].dim;
             t.clear();
             t.resize(s, 0.0);
-            let ys = self.block_y(h, e, scratch);
+            let ws = self.block_w(h, e, scratch);
             for c in couplings {
-                let (yb, dk) = self.y(ys, e, c, s);
+                let (wb, dk) = self.y(ws, e, c, s);
                 let xb = &x[self.kept_range(c.kept)];
                 for (j, tj) in t.iter_mut().enumerate() {
-                    *tj += dot(&yb[j * dk..(j + 1) * dk], xb);
+                    *tj += dot(&wb[j * dk..(j + 1) * dk], xb);
                 }
             }
+            // Literal sizes (bundle adjustment's points, planar landmarks) unroll the
+            // inlined substitutions: a call per block and product was a sixth of a solve.
+            match s {
+                3 => cholesky_solve(l, 3, t),
+                2 => cholesky_solve(l, 2, t),
+                s => cholesky_solve(l, s, t),
+            }
             for c in couplings {
-                let (ya, dk) = self.y(ys, e, c, s);
+                let (ya, dk) = self.y(ws, e, c, s);
                 let out = &mut y[self.kept_range(c.kept)];
                 for (j, tj) in t.iter().enumerate() {
                     for (o, v) in out.iter_mut().zip(&ya[j * dk..(j + 1) * dk]) {
@@ -750,6 +888,12 @@ struct ReducedSystem {
 impl ReducedSystem {
     /// The pattern of S: every pair of kept blocks when `full` (the dense reduced camera
     /// matrix), else the pairs that share an entry of A or an eliminated block.
+    ///
+    /// When `full`, S is stored dense: `s.values` is the column-major n × n matrix (its
+    /// lower triangle filled), no row index is kept, and `s.col_ptr[j] = j (n + 1)`,
+    /// `s.diag[j] = j (n + 1)`, so that entry (i, j), i ≥ j, sits at `col_ptr[j] + i − j`
+    /// exactly as in the compressed columns of a full lower triangle, and the assembly is the
+    /// same.
     fn new(elim: &Elimination, full: bool) -> Self {
         let nk = elim.kept_offsets.len() - 1;
         let dim = |k: usize| elim.kept_offsets[k + 1] - elim.kept_offsets[k];
@@ -777,34 +921,32 @@ impl ReducedSystem {
                 rows.dedup();
             }
         }
-        let mut s = SparseSystem {
-            n: elim.reduced_dim(),
-            col_ptr: vec![0],
-            block_offsets: elim.kept_offsets.clone(),
-            ..Default::default()
-        };
-        let mut rows = Vec::with_capacity(nk);
-        for (b, list) in below.iter().enumerate() {
-            let mut within = 0;
-            let col_rows: Vec<(usize, usize)> = list
-                .iter()
-                .map(|&a| {
-                    let base = within;
-                    within += dim(a);
-                    (a, base)
-                })
-                .collect();
-            for c in elim.kept_range(b) {
-                s.diag.push(s.row_idx.len());
-                s.row_idx.extend(c..elim.kept_offsets[b + 1]);
-                for &a in list {
-                    s.row_idx.extend(elim.kept_range(a));
-                }
-                s.col_ptr.push(s.row_idx.len());
+        let n = elim.reduced_dim();
+        let rows = below
+            .iter()
+            .map(|list| {
+                let mut within = 0;
+                list.iter()
+                    .map(|&a| {
+                        let base = within;
+                        within += dim(a);
+                        (a, base)
+                    })
+                    .collect()
+            })
+            .collect();
+        let s = if full {
+            SparseSystem {
+                n,
+                col_ptr: (0..=n).map(|j| j * (n + 1)).collect(),
+                diag: (0..n).map(|j| j * (n + 1)).collect(),
+                values: vec![0.0; n * n],
+                block_offsets: elim.kept_offsets.clone(),
+                ..Default::default()
             }
-            rows.push(col_rows);
-        }
-        s.values = vec![0.0; s.row_idx.len()];
+        } else {
+            Self::sparse_pattern(elim, &below)
+        };
         let mut reduced = Self {
             s,
             rows,
@@ -820,7 +962,11 @@ impl ReducedSystem {
                 start + (i - elim.kept_offsets[a])
             })
             .collect();
-        let mut pair_start = Vec::new();
+        let pairs: usize = elim
+            .blocks()
+            .map(|(_, _, c)| c.len() * (c.len() + 1) / 2)
+            .sum();
+        let mut pair_start = Vec::with_capacity(pairs);
         for (_, _, couplings) in elim.blocks() {
             for (x, ca) in couplings.iter().enumerate() {
                 for cb in &couplings[..=x] {
@@ -830,6 +976,42 @@ impl ReducedSystem {
         }
         reduced.pair_start = pair_start;
         reduced
+    }
+
+    /// S in compressed columns for the off-diagonal blocks `below` of each kept block.
+    fn sparse_pattern(elim: &Elimination, below: &[Vec<usize>]) -> SparseSystem {
+        let dim = |k: usize| elim.kept_offsets[k + 1] - elim.kept_offsets[k];
+        // Sized exactly, as H is.
+        let nnz: usize = below
+            .iter()
+            .enumerate()
+            .map(|(b, list)| {
+                let d = dim(b);
+                d * (d + 1) / 2 + d * list.iter().map(|&a| dim(a)).sum::<usize>()
+            })
+            .sum();
+        let n = elim.reduced_dim();
+        let mut s = SparseSystem {
+            n,
+            col_ptr: Vec::with_capacity(n + 1),
+            row_idx: Vec::with_capacity(nnz),
+            diag: Vec::with_capacity(n),
+            block_offsets: elim.kept_offsets.clone(),
+            ..Default::default()
+        };
+        s.col_ptr.push(0);
+        for (b, list) in below.iter().enumerate() {
+            for c in elim.kept_range(b) {
+                s.diag.push(s.row_idx.len());
+                s.row_idx.extend(c..elim.kept_offsets[b + 1]);
+                for &a in list {
+                    s.row_idx.extend(elim.kept_range(a));
+                }
+                s.col_ptr.push(s.row_idx.len());
+            }
+        }
+        s.values = vec![0.0; s.row_idx.len()];
+        s
     }
 
     /// The index in `s.values` of row 0 of block `a` in local column `c` of block `b`
@@ -973,11 +1155,63 @@ fn subtract_outer(
     }
 }
 
+/// How [`ExplicitSchur`] factorises the reduced system S it assembles.
+trait ReducedSolver {
+    /// Whether S is stored dense (see [`ReducedSystem::new`]) rather than in compressed
+    /// columns.
+    const DENSE: bool;
+    /// Prepares for S's pattern.
+    fn analyze_reduced(&mut self, s: &SparseSystem) -> Result<(), LinearSolverError>;
+    /// Solves S x = rhs; S (damped already) may be factorised in place.
+    fn solve_reduced(
+        &mut self,
+        s: &mut SparseSystem,
+        rhs: &[f64],
+        x: &mut [f64],
+    ) -> Result<(), LinearSolverError>;
+}
+
+/// S is the dense n × n matrix, factorised where it is assembled: no second n × n copy.
+impl ReducedSolver for DenseCholesky {
+    const DENSE: bool = true;
+    fn analyze_reduced(&mut self, s: &SparseSystem) -> Result<(), LinearSolverError> {
+        self.prepare(s.n)
+    }
+    fn solve_reduced(
+        &mut self,
+        s: &mut SparseSystem,
+        rhs: &[f64],
+        x: &mut [f64],
+    ) -> Result<(), LinearSolverError> {
+        let factored = self.factorize_swapped(&mut s.values);
+        let solved = factored.and_then(|()| {
+            x.copy_from_slice(rhs);
+            self.solve_factored(x, 1)
+        });
+        self.release(&mut s.values);
+        solved
+    }
+}
+
+impl ReducedSolver for SparseCholesky {
+    const DENSE: bool = false;
+    fn analyze_reduced(&mut self, s: &SparseSystem) -> Result<(), LinearSolverError> {
+        self.analyze(s, None)
+    }
+    fn solve_reduced(
+        &mut self,
+        s: &mut SparseSystem,
+        rhs: &[f64],
+        x: &mut [f64],
+    ) -> Result<(), LinearSolverError> {
+        self.solve(s, None, &[], rhs, x)
+    }
+}
+
 /// The part [`DenseSchur`] and [`SparseSchur`] share: eliminate, assemble S explicitly, solve
 /// it with `inner` (analysed once per pattern), back-substitute.
 struct ExplicitSchur<S> {
     ordering: SchurOrdering,
-    full: bool,
     inner: S,
     elim: Elimination,
     reduced: ReducedSystem,
@@ -987,11 +1221,10 @@ struct ExplicitSchur<S> {
     scratch: Vec<f64>,
 }
 
-impl<S: LinearSolver> ExplicitSchur<S> {
-    fn new(ordering: SchurOrdering, full: bool, inner: S) -> Self {
+impl<S: ReducedSolver> ExplicitSchur<S> {
+    fn new(ordering: SchurOrdering, inner: S) -> Self {
         Self {
             ordering,
-            full,
             inner,
             elim: Elimination::default(),
             reduced: ReducedSystem::default(),
@@ -1002,11 +1235,11 @@ impl<S: LinearSolver> ExplicitSchur<S> {
     }
 
     fn analyze(&mut self, h: &SparseSystem) -> Result<(), LinearSolverError> {
-        self.elim = Elimination::new(h, &self.ordering, false)?;
-        self.reduced = ReducedSystem::new(&self.elim, self.full);
+        self.elim = Elimination::new(h, &self.ordering)?;
+        self.reduced = ReducedSystem::new(&self.elim, S::DENSE);
         let nk = self.elim.reduced_dim();
         if nk > 0 {
-            self.inner.analyze(&self.reduced.s, None)?;
+            self.inner.analyze_reduced(&self.reduced.s)?;
         }
         self.rhs = vec![0.0; nk];
         self.x = vec![0.0; nk];
@@ -1031,7 +1264,7 @@ impl<S: LinearSolver> ExplicitSchur<S> {
             // The reduced system carries its damping already, and its pivots are numbered
             // among the kept unknowns: map a failing one back to H's numbering.
             self.inner
-                .solve(&self.reduced.s, None, &[], &self.rhs, &mut self.x)
+                .solve_reduced(&mut self.reduced.s, &self.rhs, &mut self.x)
                 .map_err(|e| match e {
                     LinearSolverError::NotPositiveDefinite { column } => {
                         LinearSolverError::NotPositiveDefinite {
@@ -1051,7 +1284,7 @@ impl<S: LinearSolver> ExplicitSchur<S> {
 
 /// Defines a Schur solver on [`ExplicitSchur`] with its inner solver.
 macro_rules! explicit_schur_solver {
-    ($(#[$doc:meta])* $name:ident, $inner:ty, $full:expr, $label:literal) => {
+    ($(#[$doc:meta])* $name:ident, $inner:ty, $label:literal) => {
         $(#[$doc])*
         pub struct $name {
             schur: ExplicitSchur<$inner>,
@@ -1078,7 +1311,7 @@ macro_rules! explicit_schur_solver {
             /// A solver that eliminates the blocks `ordering` names.
             pub fn new(ordering: SchurOrdering) -> Self {
                 Self {
-                    schur: ExplicitSchur::new(ordering, $full, <$inner>::default()),
+                    schur: ExplicitSchur::new(ordering, <$inner>::default()),
                 }
             }
 
@@ -1096,6 +1329,10 @@ macro_rules! explicit_schur_solver {
         impl LinearSolver for $name {
             fn name(&self) -> &'static str {
                 $label
+            }
+
+            fn split_blocks(&self, pattern: &BlockPattern<'_>) -> Vec<usize> {
+                split_for(&self.schur.ordering, pattern)
             }
 
             fn analyze(
@@ -1127,7 +1364,6 @@ explicit_schur_solver! {
     /// dimension n_y, plus the elimination, linear in the observations.
     DenseSchur,
     DenseCholesky,
-    true,
     "dense-schur"
 }
 
@@ -1139,7 +1375,6 @@ explicit_schur_solver! {
     /// many cameras that each see a small part of the scene.
     SparseSchur,
     SparseCholesky,
-    false,
     "sparse-schur"
 }
 
@@ -1269,11 +1504,10 @@ impl IterativeSchur {
                 }
             }
         }
-        // `keep_y` is set: the Y blocks are read from `w`, and the scratch stays empty.
-        let mut unused = Vec::new();
+        let mut scratch = Vec::new();
         for (e, _, couplings) in elim.blocks() {
             let s = elim.eliminated[e].dim;
-            let ys = elim.block_y(h, e, &mut unused);
+            let ys = elim.block_y(h, e, &mut scratch);
             for c in couplings {
                 let (y, dk) = elim.y(ys, e, c, s);
                 let off = self.precond_off[c.kept];
@@ -1353,12 +1587,16 @@ impl LinearSolver for IterativeSchur {
         "iterative-schur"
     }
 
+    fn split_blocks(&self, pattern: &BlockPattern<'_>) -> Vec<usize> {
+        split_for(&self.ordering, pattern)
+    }
+
     fn analyze(
         &mut self,
         h: &SparseSystem,
         _j: Option<&JacobianSystem>,
     ) -> Result<(), LinearSolverError> {
-        self.elim = Elimination::new(h, &self.ordering, true)?;
+        self.elim = Elimination::new(h, &self.ordering)?;
         let nk = self.elim.reduced_dim();
         let blocks = self.elim.kept_offsets.len() - 1;
         self.precond_off.clear();
