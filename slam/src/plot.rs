@@ -125,9 +125,17 @@ fn panel<DB: DrawingBackend>(
         .map_err(|e| e.to_string())?
         .label("trajectory")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(2)));
+    draw_legend(&mut chart, SeriesLabelPosition::UpperRight)
+}
+
+/// The legend box every plot here draws, at `position`.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> Result<(), String> {
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
+        .position(position)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font(("sans-serif", 13))
@@ -371,14 +379,7 @@ impl Drawable for LineChart {
                         )
                         .map_err(|e| e.to_string())?;
                 }
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::UpperLeft)
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 13))
-                    .draw()
-                    .map_err(|e| e.to_string())?;
+                draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
             }};
         }
         if self.log_x {

@@ -76,7 +76,8 @@ struct Coupling {
 /// An entry of A: (reduced row, reduced column, index in H's values).
 type KeptEntry = (usize, usize, usize);
 
-/// `len` entries of H's values from `src` on, that go to `c` or `w` from `dst` on, of the
+/// `len` entries of H's values (or of its split values) from `src` on, that go to `c`, or to
+/// the W of all eliminated blocks (numbered as [`Eliminated::w_range`]), from `dst` on, of the
 /// eliminated block `owner`.
 #[derive(Clone, Copy, Debug)]
 struct Run {
@@ -87,8 +88,8 @@ struct Run {
 }
 
 /// Appends the `len` entries from `src` on of H's values (or of its split values), bound for
-/// slots `dst..` of eliminated block `owner`'s part of `c` or `w`, to `runs`: it extends the
-/// last run when they follow it in both.
+/// slots `dst..` of eliminated block `owner`'s part of `c` or of W (see [`Run`]), to `runs`: it
+/// extends the last run when they follow it in both.
 fn push_run(runs: &mut Vec<Run>, (src, dst, len): (usize, usize, usize), owner: usize) {
     if let Some(last) = runs.last_mut()
         && last.owner == owner

@@ -9,7 +9,7 @@ use plotters::prelude::*;
 use sextant_factors::SnavelyCamera;
 use sextant_manifolds::{LieGroup, So3};
 
-use super::{Drawable, PlotError, ranges, render};
+use super::{Drawable, PlotError, draw_legend, ranges, render};
 use crate::ba::reprojection_error;
 use crate::io::bal::BalProblem;
 
@@ -306,14 +306,7 @@ fn scene_panel<DB: DrawingBackend>(
                 + PathElement::new(vec![(4, 0), (20, 0)], red.stroke_width(1))
                 + Circle::new((4, 0), 3, red.filled())
         });
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(|e| e.to_string())
+    draw_legend(&mut chart, SeriesLabelPosition::UpperRight)
 }
 
 impl Drawable for BalPlot<'_> {
