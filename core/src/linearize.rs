@@ -26,6 +26,10 @@ enum Place {
     /// A block of [`SparseSystem::split`], H[partner, split] (the row slot is the partner's,
     /// the column slot the split block's), whose values start at `base`.
     Split,
+    /// Left out of H's pattern: every factor that couples the two blocks is weak there
+    /// ([`Structure::prune`]). The factor's product is a dense block of `Structure::weak` at
+    /// `base`, which the step's refinement and the model's products add back.
+    Dropped,
 }
 
 /// The per-factor records below hold 32-bit indices: there are a few of them per
@@ -146,6 +150,14 @@ pub(crate) struct Structure {
     layouts: Vec<Layout>,
     slots: Vec<Slot>,
     pairs: Vec<Pair>,
+    /// Per slot, whether [`Structure::prune`] found its factor weak on that variable (empty:
+    /// none is). A weak pair whose block another factor keeps stays in H.
+    weak_slots: Vec<bool>,
+    /// The dense blocks J_rᵀJ_c of the [`Place::Dropped`] pairs, each column-major at its
+    /// `base`: with them H is H's pattern plus these.
+    weak: Vec<f64>,
+    /// Per free block, whether its off-diagonal blocks live in [`SparseSystem::split`].
+    split_blocks: Vec<bool>,
     pub h: SparseSystem,
     pub gradient: Vec<f64>,
     r_buf: Vec<f64>,
@@ -211,17 +223,31 @@ fn factor_layouts(problem: &Problem) -> Result<FactorLayouts, Error> {
     })
 }
 
-/// For every free block b, the blocks a > b that share a factor with it (H's off-diagonal
-/// blocks, lower triangle), increasing.
-fn blocks_below(layouts: &[Layout], slots: &[Slot], blocks: usize) -> Vec<Vec<usize>> {
+/// For every free block b, the blocks a > b that some factor couples with it through a pair
+/// that is not `dropped` (H's stored off-diagonal blocks, lower triangle), increasing.
+fn blocks_below(
+    layouts: &[Layout],
+    slots: &[Slot],
+    pairs: &[Pair],
+    dropped: &[bool],
+    blocks: usize,
+) -> Vec<Vec<usize>> {
     let mut below: Vec<Vec<usize>> = vec![Vec::new(); blocks];
     for l in layouts {
         let own = &slots[l.slots.range()];
-        for a in own.iter().filter_map(Slot::block) {
-            for b in own.iter().filter_map(Slot::block) {
-                if a > b {
-                    below[b].push(a);
-                }
+        for x in l.pairs.range() {
+            if dropped.get(x).copied().unwrap_or(false) {
+                continue;
+            }
+            let p = &pairs[x];
+            let (Some(a), Some(b)) = (
+                own[p.row_slot as usize].block(),
+                own[p.col_slot as usize].block(),
+            ) else {
+                continue;
+            };
+            if a != b {
+                below[a.min(b)].push(a.max(b));
             }
         }
     }
@@ -327,14 +353,9 @@ fn lower_pattern(
     (h, bases)
 }
 
-/// The (row slot, column slot) pairs of free variables of each factor, lower triangle, with
-/// where their block sits in H; records each layout's range of them.
-fn block_pairs(
-    layouts: &mut [Layout],
-    slots: &[Slot],
-    (below, bases): (&[Vec<usize>], &[Vec<usize>]),
-    split: &[bool],
-) -> Result<Vec<Pair>, Error> {
+/// The (row slot, column slot) pairs of free variables of each factor, lower triangle (by
+/// block), not yet placed in H; records each layout's range of them.
+fn factor_pairs(layouts: &mut [Layout], slots: &[Slot]) -> Result<Vec<Pair>, Error> {
     let mut pairs = Vec::with_capacity(layouts.len());
     for l in layouts {
         let own = &slots[l.slots.range()];
@@ -348,30 +369,63 @@ fn block_pairs(
                 if ba < bb || a == b {
                     continue;
                 }
-                let base = || {
-                    let x = below[bb].partition_point(|&r| r < ba);
-                    bases[bb][x]
-                };
-                let (row, col, place, base) = if ba == bb {
-                    (a, b, Place::Diagonal, 0)
-                } else if split[ba] != split[bb] {
-                    // H[partner, split], whichever of the two has the larger index.
-                    let (partner, e) = if split[bb] { (a, b) } else { (b, a) };
-                    (partner, e, Place::Split, base())
-                } else {
-                    (a, b, Place::Columns, base())
-                };
                 pairs.push(Pair {
-                    row_slot: narrow(row)?,
-                    col_slot: narrow(col)?,
-                    base: narrow(base)?,
-                    place,
+                    row_slot: narrow(a)?,
+                    col_slot: narrow(b)?,
+                    base: 0,
+                    place: Place::Diagonal,
                 });
             }
         }
         l.pairs = Span::new(start, pairs.len())?;
     }
     Ok(pairs)
+}
+
+/// Where each pair's block sits in H ([`lower_pattern`]'s `below` and `bases`): a pair whose
+/// block `below` does not hold is [`Place::Dropped`], with its own dense block in the weak
+/// values. Returns the length of those.
+fn place_pairs(
+    layouts: &[Layout],
+    slots: &[Slot],
+    pairs: &mut [Pair],
+    (below, bases): (&[Vec<usize>], &[Vec<usize>]),
+    split: &[bool],
+    dims: &[usize],
+) -> Result<usize, Error> {
+    let mut weak = 0;
+    for l in layouts {
+        let own = &slots[l.slots.range()];
+        for p in &mut pairs[l.pairs.range()] {
+            let (a, b) = (p.row_slot, p.col_slot);
+            let (Some(ba), Some(bb)) = (own[a as usize].block(), own[b as usize].block()) else {
+                continue;
+            };
+            if ba == bb {
+                p.place = Place::Diagonal;
+                continue;
+            }
+            let (lo, hi) = (ba.min(bb), ba.max(bb));
+            let x = below[lo].partition_point(|&r| r < hi);
+            if below[lo].get(x) != Some(&hi) {
+                p.place = Place::Dropped;
+                p.base = narrow(weak)?;
+                weak += dims[ba] * dims[bb];
+                continue;
+            }
+            p.base = bases[lo][x] as Index;
+            if split[ba] != split[bb] {
+                // H[partner, split], whichever of the two has the larger index.
+                p.place = Place::Split;
+                if split[ba] {
+                    (p.row_slot, p.col_slot) = (b, a);
+                }
+            } else {
+                p.place = Place::Columns;
+            }
+        }
+    }
+    Ok(weak)
 }
 
 impl Structure {
@@ -421,7 +475,8 @@ impl Structure {
             };
         }
         let dims: Vec<usize> = free.iter().map(|&p| values.at(p).tangent_dim()).collect();
-        let below = blocks_below(&layouts, &slots, dims.len());
+        let mut pairs = factor_pairs(&mut layouts, &slots)?;
+        let below = blocks_below(&layouts, &slots, &pairs, &[], dims.len());
         let mut split = vec![false; dims.len()];
         if let Some(solver) = solver {
             let pattern = BlockPattern {
@@ -440,7 +495,14 @@ impl Structure {
             }
         }
         let (h, bases) = lower_pattern(&below, &dims, &split);
-        let pairs = block_pairs(&mut layouts, &slots, (&below, &bases), &split)?;
+        place_pairs(
+            &layouts,
+            &slots,
+            &mut pairs,
+            (&below, &bases),
+            &split,
+            &dims,
+        )?;
         let n = h.n;
         let mut s = Structure {
             keys: free.iter().map(|&p| values.keys()[p]).collect(),
@@ -448,6 +510,9 @@ impl Structure {
             layouts,
             slots,
             pairs,
+            weak_slots: Vec::new(),
+            weak: Vec::new(),
+            split_blocks: split,
             h,
             gradient: vec![0.0; n],
             r_buf: vec![0.0; residuals],
@@ -460,6 +525,197 @@ impl Structure {
             s.build_jacobian_pattern()?;
         }
         Ok(s)
+    }
+
+    /// Leaves the weak couplings of the last linearisation out of H's pattern, and puts
+    /// back those that are no longer weak; returns whether the pattern changed. Then H and g
+    /// are already scattered again, and the linear solver must analyse the new pattern.
+    ///
+    /// A factor is weak on one of its variables a when its share of a's information is
+    /// small: ‖J_a‖²_F < ε tr(H_aa), with J_a the factor's whitened and robustified Jacobian
+    /// block of a. Every coupling of the factor with a weak variable is then left out, so
+    /// its JᵀJ keeps the block diagonal of a partition of its variables: positive
+    /// semidefinite, with no larger a null space, so H without those blocks is positive
+    /// definite whenever H is. By Cauchy-Schwarz, ‖J_aᵀJ_b‖_F ≤ ‖J_a‖_F ‖J_b‖_F, so each left-out
+    /// block is below √ε of the geometric mean of the two traces. A weak variable becomes
+    /// strong again above 10ε, so that a share near ε does not analyse H anew every iteration.
+    /// The left-out blocks are kept beside H (`weak`) for the step's refinement and the
+    /// quadratic model, so the step solves the full system.
+    ///
+    /// This is where a robust solve's fill goes: a rejected loop closure (a switch near 0, a
+    /// DCS scale or M-estimator weight near 0) couples poses far apart, and its block of H,
+    /// though nearly zero, makes the factorisation as dense as if it were trusted. Structures
+    /// with a Jacobian (QR) or split blocks (Schur) are left as they are.
+    ///
+    /// # Errors
+    /// [`Error::InvalidOption`] when the new structure's indices overflow (as for
+    /// [`new`](Self::new)).
+    pub fn prune(&mut self, weak: f64) -> Result<bool, Error> {
+        if weak <= 0.0 || self.jacobian.is_some() || self.split_blocks.contains(&true) {
+            // Everything back in H, if anything was left out.
+            if !self.weak_slots.contains(&true) {
+                return Ok(false);
+            }
+            self.weak_slots.fill(false);
+            return self.rebuild().map(|()| true);
+        }
+        let offs = &self.h.block_offsets;
+        let nb = self.free.len();
+        let trace: Vec<f64> = (0..nb)
+            .map(|b| {
+                (offs[b]..offs[b + 1])
+                    .map(|c| self.h.values[self.h.diag[c]])
+                    .sum()
+            })
+            .collect();
+        if self.weak_slots.is_empty() {
+            self.weak_slots = vec![false; self.slots.len()];
+        }
+        let before = self.weak_slots.iter().filter(|&&w| w).count();
+        let mut flags = self.weak_slots.clone();
+        let mut changed = 0;
+        for l in &self.layouts {
+            let m = l.m();
+            let j = &self.j_buf[l.j_off()..l.j_off() + m * l.n()];
+            for (slot, flag) in self.slots[l.slots.range()]
+                .iter()
+                .zip(&mut flags[l.slots.range()])
+            {
+                let Some(b) = slot.block() else { continue };
+                let cols = slot.col() * m..(slot.col() + offs[b + 1] - offs[b]) * m;
+                let share = j[cols].iter().map(|v| v * v).sum::<f64>();
+                // A block without information (trace 0) keeps its flag.
+                let now = if *flag {
+                    !(share > 10.0 * weak * trace[b])
+                } else {
+                    share < weak * trace[b]
+                };
+                changed += usize::from(now != *flag);
+                *flag = now;
+            }
+        }
+        // A new analysis for a change of at least 5 % of the weak variables: below that, the
+        // refinement absorbs the difference.
+        if changed == 0 || changed * 20 < before {
+            return Ok(false);
+        }
+        // When a third of the couplings are weak, as at a drifted start where most loop
+        // closures disagree, they are no small correction together and the refinement would not
+        // converge: H stays as it is until fewer are.
+        // Below one in two hundred, they cannot save enough fill to pay for the analysis.
+        let weak_count = self.weak_pairs(&flags).iter().filter(|&&d| d).count();
+        let couplings = self
+            .pairs
+            .iter()
+            .filter(|p| p.place != Place::Diagonal)
+            .count();
+        if 3 * weak_count > couplings || (before == 0 && 200 * weak_count < couplings) {
+            return Ok(false);
+        }
+        self.weak_slots = flags;
+        self.rebuild().map(|()| true)
+    }
+
+    /// Per pair, whether one of its slots is weak in `flags`.
+    fn weak_pairs(&self, flags: &[bool]) -> Vec<bool> {
+        self.layouts
+            .iter()
+            .flat_map(|l| {
+                let first = l.slots.0 as usize;
+                self.pairs[l.pairs.range()].iter().map(move |p| {
+                    flags[first + p.row_slot as usize] || flags[first + p.col_slot as usize]
+                })
+            })
+            .collect()
+    }
+
+    /// Builds H's pattern anew without the pairs of the weak slots, and scatters H and g.
+    fn rebuild(&mut self) -> Result<(), Error> {
+        let offs = &self.h.block_offsets;
+        let nb = self.free.len();
+        let dropped = self.weak_pairs(&self.weak_slots);
+        let dims: Vec<usize> = (0..nb).map(|b| offs[b + 1] - offs[b]).collect();
+        let below = blocks_below(&self.layouts, &self.slots, &self.pairs, &dropped, nb);
+        let (h, bases) = lower_pattern(&below, &dims, &self.split_blocks);
+        let weak_len = place_pairs(
+            &self.layouts,
+            &self.slots,
+            &mut self.pairs,
+            (&below, &bases),
+            &self.split_blocks,
+            &dims,
+        )?;
+        self.h = h;
+        self.weak = vec![0.0; weak_len];
+        self.scatter();
+        Ok(())
+    }
+
+    /// Whether some block of H is left out of its pattern ([`prune`](Self::prune)).
+    pub fn has_weak(&self) -> bool {
+        !self.weak.is_empty()
+    }
+
+    /// The left-out blocks' products: each (row block, column block, the dense block
+    /// J_rᵀJ_c, column-major).
+    fn weak_blocks(&self) -> impl Iterator<Item = (usize, usize, &[f64])> {
+        let offs = &self.h.block_offsets;
+        self.layouts.iter().flat_map(move |l| {
+            let own = &self.slots[l.slots.range()];
+            self.pairs[l.pairs.range()]
+                .iter()
+                .filter(|p| p.place == Place::Dropped)
+                .filter_map(move |p| {
+                    let r = own[p.row_slot as usize].block()?;
+                    let c = own[p.col_slot as usize].block()?;
+                    let len = (offs[r + 1] - offs[r]) * (offs[c + 1] - offs[c]);
+                    let base = p.base as usize;
+                    Some((r, c, &self.weak[base..base + len]))
+                })
+        })
+    }
+
+    /// y ← H x, with H's left-out blocks ([`prune`](Self::prune)) included.
+    pub fn mul_vec(&self, x: &[f64], y: &mut [f64]) {
+        self.h.mul_vec(x, y);
+        let offs = &self.h.block_offsets;
+        for (r, c, b) in self.weak_blocks() {
+            let (rows, cols) = (offs[r]..offs[r + 1], offs[c]..offs[c + 1]);
+            for (k, column) in cols.zip(b.chunks_exact(offs[r + 1] - offs[r])) {
+                let mut back = 0.0;
+                for ((yi, xi), v) in y[rows.clone()].iter_mut().zip(&x[rows.clone()]).zip(column) {
+                    *yi += v * x[k];
+                    back += v * xi;
+                }
+                y[k] += back;
+            }
+        }
+    }
+
+    /// xᵀ H x, with H's left-out blocks ([`prune`](Self::prune)) included.
+    pub fn quadratic_form(&self, x: &[f64]) -> f64 {
+        let offs = &self.h.block_offsets;
+        let mut off = 0.0;
+        for (r, c, b) in self.weak_blocks() {
+            let rows = offs[r]..offs[r + 1];
+            for (k, column) in (offs[c]..offs[c + 1]).zip(b.chunks_exact(rows.len())) {
+                let dot: f64 = column
+                    .iter()
+                    .zip(&x[rows.clone()])
+                    .map(|(v, xi)| v * xi)
+                    .sum();
+                off += dot * x[k];
+            }
+        }
+        self.h.quadratic_form(x) + 2.0 * off
+    }
+
+    /// How many blocks of factors [`prune`](Self::prune) has left out of H's pattern.
+    pub fn weak_blocks_len(&self) -> usize {
+        self.pairs
+            .iter()
+            .filter(|p| p.place == Place::Dropped)
+            .count()
     }
 
     /// The number of residual rows.
@@ -606,6 +862,7 @@ impl Structure {
         let h = &mut self.h;
         h.values.fill(0.0);
         h.split.values.fill(0.0);
+        self.weak.fill(0.0);
         self.gradient.fill(0.0);
         // Compiled for the machine's widest vectors, chosen at run time (see `Target`).
         pulp::Arch::new().dispatch(Target {
@@ -613,6 +870,7 @@ impl Structure {
             col_ptr: &h.col_ptr,
             values: &mut h.values,
             split: &mut h.split.values,
+            weak: &mut self.weak,
             gradient: &mut self.gradient,
             layouts: &self.layouts,
             slots: &self.slots,
@@ -659,6 +917,7 @@ struct Target<'a> {
     col_ptr: &'a [usize],
     values: &'a mut [f64],
     split: &'a mut [f64],
+    weak: &'a mut [f64],
     gradient: &'a mut [f64],
     layouts: &'a [Layout],
     slots: &'a [Slot],
@@ -746,6 +1005,10 @@ impl Target<'_> {
                 Place::Split => {
                     let start = base + k * di;
                     (0, &mut self.split[start..start + di])
+                }
+                Place::Dropped => {
+                    let start = base + k * di;
+                    (0, &mut self.weak[start..start + di])
                 }
             };
             for (i, v) in dst.iter_mut().enumerate() {

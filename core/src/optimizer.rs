@@ -30,6 +30,15 @@ pub struct Options {
     pub num_threads: usize,
     /// How robust kernels enter the system. Default [`RobustMode::Triggs`].
     pub robust_mode: RobustMode,
+    /// Leave out of the factorisation the blocks of H that factors couple only weakly,
+    /// below this share ε of the two variables' information (see `Structure::prune` in the
+    /// source): the near-zero couplings of the loop closures a robust method has rejected,
+    /// whose fill otherwise costs what trusted ones do. The gradient stays exact, and each
+    /// step is judged by the true cost as before. Default 1e-3; 0 keeps every block.
+    ///
+    /// Measured on City10000 and M3500 with 1000 random outliers under switchable
+    /// constraints, DCS and GNC (the README's robust section).
+    pub weak_coupling: f64,
 }
 
 impl Default for Options {
@@ -42,6 +51,7 @@ impl Default for Options {
             parameter_tolerance: 1e-10,
             num_threads: 0,
             robust_mode: RobustMode::Triggs,
+            weak_coupling: 1e-5,
         }
     }
 }
@@ -218,6 +228,12 @@ struct Run<'a> {
     initial: Evaluation,
     current: Evaluation,
     lin_seconds: f64,
+    /// Linearisations so far, the first one whose weak blocks may be left out of H, the
+    /// length of the last pause of pruning, and the factor's size for the full H.
+    linearizations: usize,
+    prune_after: usize,
+    pause: usize,
+    full_len: Option<usize>,
 }
 
 impl<'a> Run<'a> {
@@ -275,6 +291,10 @@ impl<'a> Run<'a> {
             initial: Evaluation::default(),
             current: Evaluation::default(),
             lin_seconds: 0.0,
+            linearizations: 0,
+            prune_after: 0,
+            pause: 0,
+            full_len: None,
         };
         run.current = run.linearize()?;
         run.initial = run.current;
@@ -297,22 +317,96 @@ impl<'a> Run<'a> {
         );
         let e = Self::in_pool(&self.pool, || structure.linearize(problem, mode))?;
         self.lin_seconds += t.elapsed().as_secs_f64();
+        self.prune()?;
         Ok(e)
     }
+
+    /// After a linearisation: leaves H's weak couplings out ([`Options::weak_coupling`]), and
+    /// analyses H's pattern again when that changed it. Pruning pauses after an attempt that
+    /// did not pay: a factor not at least a third smaller than the full H's, or a step whose
+    /// refinement did not converge. Each pause is twice the last, so a problem whose weak
+    /// blocks do not pay stops trying within a few attempts.
+    fn prune(&mut self) -> Result<(), Error> {
+        let t = Instant::now();
+        self.linearizations += 1;
+        let weak = if self.solver.solves_again() && self.linearizations >= self.prune_after {
+            self.options.weak_coupling
+        } else {
+            0.0
+        };
+        if !self.structure.has_weak() {
+            self.full_len = self.full_len.or_else(|| self.solver.factor_len());
+        }
+        if self.structure.prune(weak)? {
+            let s = &self.structure;
+            self.solver.analyze(&s.h, s.jacobian.as_ref())?;
+            let (len, full) = (self.solver.factor_len(), self.full_len);
+            log::debug!(
+                "{} weak blocks left out of H ({} stored entries; factor {len:?} of {full:?})",
+                s.weak_blocks_len(),
+                s.h.values.len(),
+            );
+            if let (Some(len), Some(full)) = (len, full)
+                && s.has_weak()
+                && 3 * len > 2 * full
+            {
+                self.pause();
+                self.restore()?;
+            }
+        }
+        self.lin_seconds += t.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// Keeps H in full for the next linearisations, twice as many as the last pause.
+    fn pause(&mut self) {
+        self.pause = (2 * self.pause).max(Self::FIRST_PAUSE);
+        self.prune_after = self.linearizations + self.pause;
+        log::debug!("weak blocks: H in full for {} linearisations", self.pause);
+    }
+
+    /// The first pause of pruning, in linearisations.
+    const FIRST_PAUSE: usize = 2;
 
     /// Solves (H + diag(d)) δ = −g.
     fn solve(&mut self, damping: &[f64]) -> (Result<Vec<f64>, LinearSolverError>, f64) {
         let t = Instant::now();
+        let mut r = self.solve_once(damping);
+        if matches!(r, Ok((_, false))) {
+            // The left-out blocks together were no small correction (many loop closures
+            // far from agreeing, as from a drifted start): this step with the full H.
+            self.pause();
+            r = self.restore().and_then(|()| self.solve_once(damping));
+        }
+        (r.map(|(x, _)| x), t.elapsed().as_secs_f64())
+    }
+
+    /// Solves once; the solution and whether it solves the full system (false only when
+    /// the refinement of a pruned H did not converge).
+    fn solve_once(&mut self, damping: &[f64]) -> Result<(Vec<f64>, bool), LinearSolverError> {
         let rhs: Vec<f64> = self.structure.gradient.iter().map(|v| -v).collect();
         let mut x = vec![0.0; rhs.len()];
         let (s, solver) = (&self.structure, &mut *self.solver);
         // Inside the pool, so a solver that runs on rayon (faer with `Par::Rayon`) uses the
         // optimiser's threads.
-        let r = Self::in_pool(&self.pool, || {
-            solver.solve(&s.h, s.jacobian.as_ref(), damping, &rhs, &mut x)
+        Self::in_pool(&self.pool, || {
+            solver.solve(&s.h, s.jacobian.as_ref(), damping, &rhs, &mut x)?;
+            let full = !s.has_weak() || refine(s, &mut *solver, damping, &rhs, &mut x)?;
+            Ok((x, full))
         })
-        .map(|_| x);
-        (r, t.elapsed().as_secs_f64())
+    }
+
+    /// Puts every left-out block back into H's pattern and analyses it.
+    fn restore(&mut self) -> Result<(), LinearSolverError> {
+        let changed = self
+            .structure
+            .prune(0.0)
+            .map_err(|e| LinearSolverError::Invalid(e.to_string()))?;
+        if changed {
+            let s = &self.structure;
+            self.solver.analyze(&s.h, s.jacobian.as_ref())?;
+        }
+        Ok(())
     }
 
     /// Sets the candidate to x ⊕ δ.
@@ -347,13 +441,14 @@ impl<'a> Run<'a> {
 
     /// Accepts the candidate that [`Run::trial_with_jacobians`] evaluated as `e`: its
     /// Jacobians become the linearisation without evaluating the factors again.
-    fn accept_evaluated(&mut self, e: Evaluation) -> Evaluation {
+    fn accept_evaluated(&mut self, e: Evaluation) -> Result<Evaluation, Error> {
         let t = Instant::now();
         core::mem::swap(&mut self.problem.values, &mut self.candidate);
         self.structure.scatter();
         self.current = e;
         self.lin_seconds += t.elapsed().as_secs_f64();
-        e
+        self.prune()?;
+        Ok(e)
     }
 
     /// −(gᵀδ + ½δᵀHδ), the decrease the quadratic model predicts.
@@ -365,7 +460,7 @@ impl<'a> Run<'a> {
             .zip(delta)
             .map(|(a, b)| a * b)
             .sum();
-        -(gd + 0.5 * self.structure.h.quadratic_form(delta))
+        -(gd + 0.5 * self.structure.quadratic_form(delta))
     }
 
     fn gradient_norm(&self) -> f64 {
@@ -462,6 +557,68 @@ impl<'a> Run<'a> {
     fn take_lin_seconds(&mut self) -> f64 {
         core::mem::take(&mut self.lin_seconds)
     }
+}
+
+/// Refines x, the solution of (H̃ + diag(d)) x = b with H̃ the pruned H whose factorisation
+/// the solver holds, into that of the full (H + diag(d)) x = b by conjugate gradients
+/// preconditioned with H̃ + diag(d) (Saad 2003, "Iterative Methods for Sparse Linear
+/// Systems", alg. 9.1). The preconditioned matrix is I plus the left-out couplings relative
+/// to H̃, so a few iterations reach the full step; each costs two triangular solves and a
+/// product with H, against the factorisation that the left-out fill would have cost. Every
+/// iterate lowers the error in H's energy norm, so stopping early still improves x.
+fn refine(
+    s: &Structure,
+    solver: &mut dyn LinearSolver,
+    damping: &[f64],
+    b: &[f64],
+    x: &mut [f64],
+) -> Result<bool, LinearSolverError> {
+    /// Relative residual ‖b − A x‖ / ‖b‖ to stop at, and the iteration limit.
+    const TOLERANCE: f64 = 1e-8;
+    const MAX_ITERATIONS: usize = 50;
+    let n = x.len();
+    let apply = |v: &[f64], out: &mut [f64]| {
+        s.mul_vec(v, out);
+        for ((o, d), vi) in out.iter_mut().zip(damping).zip(v) {
+            *o += d * vi;
+        }
+    };
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let mut q = vec![0.0; n];
+    apply(x, &mut q);
+    let mut r: Vec<f64> = b.iter().zip(&q).map(|(b, q)| b - q).collect();
+    let stop = TOLERANCE * dot(b, b).sqrt();
+    if dot(&r, &r).sqrt() <= stop {
+        return Ok(true);
+    }
+    let mut z = r.clone();
+    solver.solve_again(&mut z)?;
+    let mut p = z.clone();
+    let mut rz = dot(&r, &z);
+    for _ in 0..MAX_ITERATIONS {
+        apply(&p, &mut q);
+        let pq = dot(&p, &q);
+        if !(pq > 0.0) {
+            return Ok(false);
+        }
+        let alpha = rz / pq;
+        for ((xi, ri), (pi, qi)) in x.iter_mut().zip(r.iter_mut()).zip(p.iter().zip(&q)) {
+            *xi += alpha * pi;
+            *ri -= alpha * qi;
+        }
+        if dot(&r, &r).sqrt() <= stop {
+            return Ok(true);
+        }
+        z.copy_from_slice(&r);
+        solver.solve_again(&mut z)?;
+        let rz_new = dot(&r, &z);
+        let beta = rz_new / rz;
+        rz = rz_new;
+        for (pi, zi) in p.iter_mut().zip(&z) {
+            *pi = zi + beta * *pi;
+        }
+    }
+    Ok(false)
 }
 
 /// An optimiser: anything that minimises a [`Problem`] in place and reports how it went.
@@ -821,7 +978,7 @@ impl LevenbergMarquardt {
                         recent.remove(0);
                     }
                     recent.push(old);
-                    let new = run.accept_evaluated(e).cost;
+                    let new = run.accept_evaluated(e)?.cost;
                     schedule.accepted(rho, &settings);
                     if settings.marquardt {
                         scale = diag_of(run);
@@ -961,7 +1118,7 @@ impl Dogleg {
         let g = &run.structure.gradient;
         let dg: Vec<f64> = g.iter().zip(&d2).map(|(g, d)| g / d).collect();
         let num: f64 = g.iter().zip(&dg).map(|(a, b)| a * b).sum();
-        let den = run.structure.h.quadratic_form(&dg);
+        let den = run.structure.quadratic_form(&dg);
         let alpha = if den > 0.0 { num / den } else { 0.0 };
         let cauchy: Vec<f64> = dg.iter().map(|v| -alpha * v).collect();
         let scale: Vec<f64> = d2.iter().map(|v| v.sqrt()).collect();
@@ -1046,7 +1203,7 @@ impl Dogleg {
             };
             match trial {
                 Some(e) if rho > 1e-3 => {
-                    let new = run.accept_evaluated(e).cost;
+                    let new = run.accept_evaluated(e)?.cost;
                     steps = None;
                     record.accepted = true;
                     record.cost = new;
@@ -1080,4 +1237,162 @@ fn norm(v: &[f64]) -> f64 {
 
 fn scale_max(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |m, x| m.max(*x))
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
+
+    use nalgebra::{SVector, Vector2};
+    use sextant_manifolds::{Real, lit};
+
+    use super::*;
+    use crate::symbols::X;
+    use crate::{AutoDiff, NoiseModel, Residual};
+
+    /// b − a − d: a step d from a to b in the plane.
+    struct Step(Vector2<f64>);
+    impl Residual<4, 2> for Step {
+        type Vars = (Vector2<f64>, Vector2<f64>);
+        fn residual<T: Real>(&self, (a, b): (Vector2<T>, Vector2<T>)) -> SVector<T, 2> {
+            b - a - Vector2::new(lit(self.0.x), lit(self.0.y))
+        }
+    }
+
+    /// x − z.
+    struct At(Vector2<f64>);
+    impl Residual<2, 2> for At {
+        type Vars = (Vector2<f64>,);
+        fn residual<T: Real>(&self, (x,): (Vector2<T>,)) -> SVector<T, 2> {
+            x - Vector2::new(lit(self.0.x), lit(self.0.y))
+        }
+    }
+
+    /// A chain of `n` points with unit steps from a prior on the first, all starting at 0, and
+    /// `weak` closures from point 10 to later points whose information is 3e-6 of a step's:
+    /// each is far below the 1e-5 share of a weak coupling, but the first step moves both
+    /// their ends by up to 200 m, and the couplings' part of that, which an unrefined pruned
+    /// step misses, moves the chain's end by more than 1e-5 m.
+    fn chain(n: usize, weak: usize) -> Problem {
+        let mut p = Problem::new();
+        for i in 0..n {
+            p.add_variable(X(i as u64), Vector2::new(0.0, 0.0));
+        }
+        p.add_factor(
+            AutoDiff::new([X(0)], At(Vector2::zeros())),
+            NoiseModel::unit(2),
+        )
+        .unwrap();
+        for i in 1..n {
+            let step = Step(Vector2::new(1.0, 0.0));
+            p.add_factor(
+                AutoDiff::new([X(i as u64 - 1), X(i as u64)], step),
+                NoiseModel::unit(2),
+            )
+            .unwrap();
+        }
+        let closure = NoiseModel::isotropic(2, 10f64.powf(2.75)).unwrap();
+        for k in 0..weak {
+            let j = n - 1 - k * 7;
+            // The closures say the chain is 1 m shorter than its steps.
+            let z = Step(Vector2::new(j as f64 - 11.0, 0.0));
+            p.add_factor(AutoDiff::new([X(10), X(j as u64)], z), closure.clone())
+                .unwrap();
+        }
+        p
+    }
+
+    /// The solution of the full system by Cholesky, and whether any block was left out.
+    fn solve_with(p: &Problem, weak: f64, refined: bool) -> (Vec<f64>, usize, usize) {
+        let mut s = Structure::new(p, false).unwrap();
+        s.linearize(p, RobustMode::Triggs).unwrap();
+        let entries = s.h.values.len();
+        assert!(s.prune(weak).unwrap() == (weak > 0.0));
+        let mut solver = SparseCholesky::default();
+        solver.analyze(&s.h, None).unwrap();
+        let rhs: Vec<f64> = s.gradient.iter().map(|v| -v).collect();
+        let mut x = vec![0.0; rhs.len()];
+        let zero = vec![0.0; rhs.len()];
+        solver.solve(&s.h, None, &zero, &rhs, &mut x).unwrap();
+        if refined && s.has_weak() {
+            assert!(refine(&s, &mut solver, &zero, &rhs, &mut x).unwrap());
+        }
+        (x, entries - s.h.values.len(), s.weak_blocks_len())
+    }
+
+    fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+        a.iter().zip(b).fold(0.0, |m, (x, y)| m.max((x - y).abs()))
+    }
+
+    #[test]
+    fn pruned_products_equal_the_full_ones() {
+        let p = chain(200, 20);
+        let mut full = Structure::new(&p, false).unwrap();
+        full.linearize(&p, RobustMode::Triggs).unwrap();
+        let mut pruned = Structure::new(&p, false).unwrap();
+        pruned.linearize(&p, RobustMode::Triggs).unwrap();
+        assert!(pruned.prune(1e-5).unwrap());
+        assert_eq!(pruned.weak_blocks_len(), 20);
+        assert!(pruned.h.values.len() < full.h.values.len());
+        assert_eq!(pruned.gradient, full.gradient);
+        let v: Vec<f64> = (0..full.h.n)
+            .map(|i| ((i * 37) % 11) as f64 - 5.0)
+            .collect();
+        let (mut a, mut b) = (vec![0.0; v.len()], vec![0.0; v.len()]);
+        full.mul_vec(&v, &mut a);
+        pruned.mul_vec(&v, &mut b);
+        assert!(max_diff(&a, &b) < 1e-12, "{}", max_diff(&a, &b));
+        let (qa, qb) = (full.quadratic_form(&v), pruned.quadratic_form(&v));
+        assert!((qa - qb).abs() < 1e-12 * qa.abs(), "{qa} {qb}");
+        // Strong again: everything back in H's pattern.
+        assert!(pruned.prune(0.0).unwrap());
+        assert_eq!(pruned.h.values.len(), full.h.values.len());
+        assert!(!pruned.has_weak());
+    }
+
+    #[test]
+    fn refined_step_is_the_full_step() {
+        let p = chain(200, 20);
+        let (full, _, none) = solve_with(&p, 0.0, false);
+        assert_eq!(none, 0);
+        let (refined, saved, weak) = solve_with(&p, 1e-5, true);
+        assert!(weak == 20 && saved > 0);
+        let (unrefined, _, _) = solve_with(&p, 1e-5, false);
+        // The test can fail: without the refinement the step misses the closures' pull.
+        assert!(
+            max_diff(&full, &unrefined) > 1e-5,
+            "{}",
+            max_diff(&full, &unrefined)
+        );
+        assert!(
+            max_diff(&full, &refined) < 1e-9,
+            "{}",
+            max_diff(&full, &refined)
+        );
+    }
+
+    #[test]
+    fn optimisers_reach_the_same_point_with_and_without_pruning() {
+        fn make(kind: usize, o: Options) -> Box<dyn Optimizer> {
+            match kind {
+                0 => Box::new(GaussNewton::new(o)),
+                1 => Box::new(LevenbergMarquardt::new(o)),
+                _ => Box::new(Dogleg::new(o)),
+            }
+        }
+        for kind in 0..3 {
+            let mut end = Vec::new();
+            for weak in [0.0, 1e-5] {
+                let mut p = chain(200, 20);
+                let options = Options {
+                    weak_coupling: weak,
+                    ..Options::default()
+                };
+                let s = make(kind, options).optimize(&mut p).unwrap();
+                assert!(s.termination.converged(), "{s}");
+                end.push(p.values.get::<Vector2<f64>>(X(199)).unwrap().x);
+            }
+            assert!((end[0] - end[1]).abs() < 1e-9, "{end:?}");
+        }
+    }
 }

@@ -520,6 +520,11 @@ impl SymbolicFactor {
         Ok(())
     }
 
+    /// The number of values of the analysed factor L.
+    pub(super) fn len(&self) -> Option<usize> {
+        self.symbolic.as_ref().map(|s| s.len_val())
+    }
+
     /// Whether faer chose its supernodal variant in the last analysis.
     #[cfg(test)]
     pub(super) fn is_supernodal(&self) -> Option<bool> {
@@ -645,6 +650,18 @@ macro_rules! sparse_direct_solver {
                 x: &mut [f64],
             ) -> Result<(), LinearSolverError> {
                 self.factor.solve(h, damping, rhs, x)
+            }
+
+            fn factor_len(&self) -> Option<usize> {
+                self.factor.len()
+            }
+
+            fn solves_again(&self) -> bool {
+                true
+            }
+
+            fn solve_again(&mut self, rhs: &mut [f64]) -> Result<(), LinearSolverError> {
+                self.factor.solve_factored(rhs, 1)
             }
         }
     };

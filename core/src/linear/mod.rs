@@ -288,6 +288,26 @@ pub trait LinearSolver: Send {
         h: &SparseSystem,
         j: Option<&JacobianSystem>,
     ) -> Result<(), LinearSolverError>;
+    /// The number of values the analysed factor stores, for solvers that factorise (the
+    /// optimisers compare it before and after leaving weak blocks out of H). `None` by default.
+    fn factor_len(&self) -> Option<usize> {
+        None
+    }
+    /// Whether [`solve_again`](LinearSolver::solve_again) is supported. Only then do the
+    /// optimisers leave weak blocks out of H's pattern (see `Options::weak_coupling`).
+    fn solves_again(&self) -> bool {
+        false
+    }
+    /// Solves again with the matrix of the last successful [`solve`](LinearSolver::solve),
+    /// for a new right-hand side: `rhs` on entry, the solution on return. The default, for
+    /// solvers that keep no factorisation, is [`LinearSolverError::Invalid`].
+    fn solve_again(&mut self, rhs: &mut [f64]) -> Result<(), LinearSolverError> {
+        let _ = rhs;
+        Err(LinearSolverError::Invalid(format!(
+            "{} keeps no factorisation to solve again with",
+            self.name()
+        )))
+    }
     /// Solves (H + diag(damping)) x = rhs into `x`.
     ///
     /// A solver that [needs the Jacobian](LinearSolver::needs_jacobian) may instead return the

@@ -78,8 +78,8 @@ struct Args {
     /// ATE margin over the outlier-free optimum's that counts as success [m].
     #[arg(long, default_value_t = 0.1)]
     margin: f64,
-    /// The optimiser: dogleg, lm or gn.
-    #[arg(long, default_value = "dogleg")]
+    /// The optimiser: lm (the default of `sextant optimize`), dogleg or gn.
+    #[arg(long, default_value = "lm")]
     optimizer: String,
 }
 
