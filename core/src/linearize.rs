@@ -586,7 +586,7 @@ impl Structure {
                 let share = j[cols].iter().map(|v| v * v).sum::<f64>();
                 // A block without information (trace 0) keeps its flag.
                 let now = if *flag {
-                    !(share > 10.0 * weak * trace[b])
+                    share.is_nan() || share <= 10.0 * weak * trace[b]
                 } else {
                     share < weak * trace[b]
                 };

@@ -598,7 +598,7 @@ fn refine(
     for _ in 0..MAX_ITERATIONS {
         apply(&p, &mut q);
         let pq = dot(&p, &q);
-        if !(pq > 0.0) {
+        if pq.is_nan() || pq <= 0.0 {
             return Ok(false);
         }
         let alpha = rz / pq;
