@@ -599,16 +599,16 @@ impl Structure {
         if changed == 0 || changed * 20 < before {
             return Ok(false);
         }
-        // When a third of the couplings are weak, as at a drifted start where most loop
-        // closures disagree, they are no small correction together and the refinement would not
-        // converge: H stays as it is until fewer are.
+        // When a third of the factors that couple variables are weak somewhere, as at a
+        // drifted start where most loop closures disagree, they are no small correction
+        // together and the refinement would not converge: H stays as it is until fewer are.
         // Below one in two hundred, they cannot save enough fill to pay for the analysis.
-        let weak_count = self.weak_pairs(&flags).iter().filter(|&&d| d).count();
-        let couplings = self
-            .pairs
-            .iter()
-            .filter(|p| p.place != Place::Diagonal)
-            .count();
+        let (mut weak_count, mut couplings) = (0, 0);
+        for l in self.layouts.iter().filter(|l| !l.pairs.range().is_empty()) {
+            couplings += 1;
+            weak_count += usize::from(flags[l.slots.range()].contains(&true));
+        }
+        log::trace!("prune: changed {changed} before {before} weak {weak_count} of {couplings}");
         if 3 * weak_count > couplings || (before == 0 && 200 * weak_count < couplings) {
             return Ok(false);
         }

@@ -30,14 +30,18 @@ pub struct Options {
     pub num_threads: usize,
     /// How robust kernels enter the system. Default [`RobustMode::Triggs`].
     pub robust_mode: RobustMode,
-    /// Leave out of the factorisation the blocks of H that factors couple only weakly,
-    /// below this share ε of the two variables' information (see `Structure::prune` in the
-    /// source): the near-zero couplings of the loop closures a robust method has rejected,
-    /// whose fill otherwise costs what trusted ones do. The gradient stays exact, and each
-    /// step is judged by the true cost as before. Default 1e-3; 0 keeps every block.
+    /// Leave out of H's pattern the couplings of a factor with a variable of whose
+    /// information it holds less than this share ε (see `Structure::prune` in the source):
+    /// the near-zero couplings of the loop closures a robust method has rejected, whose fill
+    /// otherwise costs what trusted ones do. The step is refined to the full system's by
+    /// conjugate gradients preconditioned with the pruned factorisation, so iterations and
+    /// optimum stay those of the full H. Only solvers that can solve again with their factor
+    /// ([`LinearSolver::solves_again`]: the sparse Cholesky and LDLᵀ) prune; Schur and QR
+    /// structures never do. Default 1e-5; 0 keeps every block.
     ///
     /// Measured on City10000 and M3500 with 1000 random outliers under switchable
-    /// constraints, DCS and GNC (the README's robust section).
+    /// constraints, DCS and `auto` (the README's defaults section): 2.4–3.4× faster, the
+    /// same iterations and χ².
     pub weak_coupling: f64,
 }
 
@@ -145,6 +149,8 @@ pub struct Summary {
     pub setup_seconds: f64,
     /// Seconds in all (structure, analysis, iterations).
     pub total_seconds: f64,
+    /// Blocks of factors left out of H's pattern at the end ([`Options::weak_coupling`]).
+    pub weak_blocks: usize,
 }
 
 impl Summary {
@@ -546,6 +552,7 @@ impl<'a> Run<'a> {
             residuals: (self.problem.num_factors(), s.num_residuals()),
             setup_seconds: self.setup_seconds,
             total_seconds: self.start.elapsed().as_secs_f64(),
+            weak_blocks: s.weak_blocks_len(),
         };
         (
             summary,

@@ -288,3 +288,72 @@ fn auto_and_gnc_on_a_3d_grid_where_a_third_of_the_edges_are_outliers() {
         assert!(caught >= 147, "{method}: {caught} of 150 outliers rejected");
     }
 }
+
+/// Leaving the rejected edges' couplings out of H (`Options::weak_coupling`) changes the
+/// cost of an iteration, not its step: switchable constraints (three variables per edge) and
+/// DCS on an 800-pose Manhattan world with 100 random outliers take the same iterations to
+/// the same optimum and reject the same edges with and without it, and with it at least the
+/// outliers' blocks were left out.
+#[test]
+fn leaving_rejected_edges_out_of_the_factorisation_keeps_the_steps() {
+    let (graph, _) = manhattan(&ManhattanOptions {
+        poses: 800,
+        seed: 2,
+        ..ManhattanOptions::default()
+    });
+    let start = initial_values(&graph, Initialization::File).unwrap();
+    let spoiled = corrupt(
+        &graph,
+        &CorruptOptions {
+            outliers: 100,
+            mode: OutlierMode::Random,
+            seed: 7,
+            ..CorruptOptions::default()
+        },
+    )
+    .unwrap();
+    for method in [RobustMethod::Switchable(1.0), RobustMethod::Dcs(1.0)] {
+        let mut runs = Vec::new();
+        for weak_coupling in [0.0, Options::default().weak_coupling] {
+            let mut problem = robust::build(
+                &spoiled.graph,
+                &start,
+                ErrorConvention::G2o,
+                "",
+                method,
+                Selection::LoopClosures,
+            )
+            .unwrap();
+            let summaries = problem
+                .optimize(|p| {
+                    LevenbergMarquardt::new(Options {
+                        num_threads: 1,
+                        weak_coupling,
+                        ..Options::default()
+                    })
+                    .optimize(p)
+                })
+                .unwrap();
+            let last = summaries.last().unwrap().clone();
+            runs.push((last, problem.rejected().unwrap()));
+        }
+        let ((full, full_rejected), (pruned, pruned_rejected)) = (&runs[0], &runs[1]);
+        assert_eq!(full.weak_blocks, 0);
+        assert!(
+            pruned.weak_blocks >= 100,
+            "{method}: {}",
+            pruned.weak_blocks
+        );
+
+        assert_eq!(full.iterations.len(), pruned.iterations.len(), "{method}");
+        let gap = (full.final_cost - pruned.final_cost).abs() / full.final_cost;
+        assert!(
+            gap < 1e-9,
+            "{method}: {} against {}",
+            full.final_cost,
+            pruned.final_cost
+        );
+        assert_eq!(full_rejected, pruned_rejected, "{method}");
+        assert!(spoiled.outliers.iter().all(|o| pruned_rejected.contains(o)));
+    }
+}
