@@ -156,6 +156,9 @@ pub(crate) struct Structure {
     /// The dense blocks J_rᵀJ_c of the [`Place::Dropped`] pairs, each column-major at its
     /// `base`: with them H is H's pattern plus these.
     weak: Vec<f64>,
+    /// The left-out blocks: (row block, column block, start in `weak`), listed when the
+    /// pattern is built so that the refinement's products do not walk every factor.
+    weak_list: Vec<(usize, usize, usize)>,
     /// Per free block, whether its off-diagonal blocks live in [`SparseSystem::split`].
     split_blocks: Vec<bool>,
     pub h: SparseSystem,
@@ -512,6 +515,7 @@ impl Structure {
             pairs,
             weak_slots: Vec::new(),
             weak: Vec::new(),
+            weak_list: Vec::new(),
             split_blocks: split,
             h,
             gradient: vec![0.0; n],
@@ -647,6 +651,21 @@ impl Structure {
         )?;
         self.h = h;
         self.weak = vec![0.0; weak_len];
+        self.weak_list = self
+            .layouts
+            .iter()
+            .flat_map(|l| {
+                let own = &self.slots[l.slots.range()];
+                self.pairs[l.pairs.range()]
+                    .iter()
+                    .filter(|p| p.place == Place::Dropped)
+                    .filter_map(move |p| {
+                        let r = own[p.row_slot as usize].block()?;
+                        let c = own[p.col_slot as usize].block()?;
+                        Some((r, c, p.base as usize))
+                    })
+            })
+            .collect();
         self.scatter();
         Ok(())
     }
@@ -660,18 +679,9 @@ impl Structure {
     /// J_rᵀJ_c, column-major).
     fn weak_blocks(&self) -> impl Iterator<Item = (usize, usize, &[f64])> {
         let offs = &self.h.block_offsets;
-        self.layouts.iter().flat_map(move |l| {
-            let own = &self.slots[l.slots.range()];
-            self.pairs[l.pairs.range()]
-                .iter()
-                .filter(|p| p.place == Place::Dropped)
-                .filter_map(move |p| {
-                    let r = own[p.row_slot as usize].block()?;
-                    let c = own[p.col_slot as usize].block()?;
-                    let len = (offs[r + 1] - offs[r]) * (offs[c + 1] - offs[c]);
-                    let base = p.base as usize;
-                    Some((r, c, &self.weak[base..base + len]))
-                })
+        self.weak_list.iter().map(move |&(r, c, base)| {
+            let len = (offs[r + 1] - offs[r]) * (offs[c + 1] - offs[c]);
+            (r, c, &self.weak[base..base + len])
         })
     }
 
