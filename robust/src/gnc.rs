@@ -105,6 +105,32 @@ pub fn chi2_quantile_99(dof: usize) -> f64 {
     }
 }
 
+/// The quantile of χ² with `dof` degrees of freedom whose upper tail has probability `tail`
+/// (0 < `tail` < 1): the Wilson-Hilferty cube-root approximation (Wilson & Hilferty 1931, "The
+/// distribution of chi-square", PNAS 17(12)), k(1 − 2/(9k) + z√(2/(9k)))³ with z the standard
+/// normal's upper-`tail` quantile from Abramowitz & Stegun's rational approximation 26.2.23
+/// (absolute error below 4.5·10⁻⁴ in z). Against tables it is within 1 % at tails of 10⁻²
+/// and above, and errs high in the far tail, towards a wider threshold: +1 % for k = 6 at
+/// 10⁻³, +5 % for k = 3 and +11 % for k = 1 at 10⁻⁵. `tail` = 0.5 gives the median.
+pub fn chi2_quantile(dof: usize, tail: f64) -> f64 {
+    let k = dof.max(1) as f64;
+    let a = 2.0 / (9.0 * k);
+    let z = normal_upper_quantile(tail.clamp(1e-300, 1.0 - 1e-16));
+    k * (1.0 - a + z * a.sqrt()).max(0.0).powi(3)
+}
+
+/// The standard normal's quantile with upper tail `p`: Abramowitz & Stegun 26.2.23, with
+/// t = √(−2 ln p) for p ≤ 1/2 and the symmetry z(p) = −z(1 − p) above.
+fn normal_upper_quantile(p: f64) -> f64 {
+    if p > 0.5 {
+        return -normal_upper_quantile(1.0 - p);
+    }
+    let t = (-2.0 * p.ln()).sqrt();
+    let (c0, c1, c2) = (2.515_517, 0.802_853, 0.010_328);
+    let (d1, d2, d3) = (1.432_788, 0.189_269, 0.001_308);
+    t - (c0 + t * (c1 + t * c2)) / (1.0 + t * (d1 + t * (d2 + t * d3)))
+}
+
 /// The weight GNC gives one factor, shared by the kernel the factor carries and the
 /// [`Attached`] handle that reports it: a [`Scaled`] kernel whose weight changes between
 /// solves.
@@ -420,6 +446,21 @@ mod tests {
     #[test]
     fn chi2_quantiles() {
         assert_eq!(chi2_quantile_99(3), 11.345);
+        // Exact values (the closed-form tails of χ² with 1, 3 and 6 degrees of freedom):
+        // the approximation is within 1 % near the centre and errs high in the far tail.
+        for (k, tail, exact, high) in [
+            (3, 1e-2, 11.345, 0.01),
+            (6, 0.5, 5.348, 0.01),
+            (6, 1e-3, 22.458, 0.02),
+            (3, 1e-5, 25.902, 0.06),
+            (1, 1e-5, 19.511, 0.12),
+        ] {
+            let q = chi2_quantile(k, tail);
+            assert!(
+                q >= exact * 0.995 && q <= exact * (1.0 + high),
+                "k {k} tail {tail}: {q} against {exact}"
+            );
+        }
         // Wilson-Hilferty against the tabulated 30-dof value 50.892.
         assert!((chi2_quantile_99(30) - 50.892).abs() < 0.05);
     }

@@ -53,7 +53,7 @@ pub use error::RobustError;
 pub use method::{MethodError, ROBUST_SYNTAX, RobustMethod};
 
 pub use covariance::{ClosedFormDce, Dce, FullDce, covariance_variable, full_covariance_variable};
-pub use gnc::{Gnc, GncLoss, GncOptions, GncSummary, chi2_quantile_99};
+pub use gnc::{Gnc, GncLoss, GncOptions, GncSummary, chi2_quantile, chi2_quantile_99};
 pub use kernels::{Barron, Cauchy, Dcs, GemanMcClure, Huber, PseudoHuber, Scaled, Tukey, Welsch};
 pub use maxmix::{Component, MaxMixture};
 pub use switchable::{SwitchFunction, Switchable};

@@ -13,7 +13,7 @@ use std::sync::Arc;
 use sextant_core::{FactorId, Key, Problem, Summary};
 use sextant_robust::{
     Attached, Gnc, Mixand, RobustError, Robustify, Scaled, SwitchFunction, add_switch, attach,
-    chi2_quantile_99,
+    chi2_quantile, chi2_quantile_99,
 };
 
 pub use sextant_robust::{ROBUST_SYNTAX, RobustMethod};
@@ -275,13 +275,15 @@ pub struct Solved {
 /// squares, GNC) are solved once.
 ///
 /// [`RobustMethod::Auto`] is DCS with Φ = 1 solved this way, then refitted: the edges whose
-/// χ² at the solution is at most χ²₀.₉₉ of their dimension (4 times that in the first
-/// round) are solved by least squares with the others left out, and the split is made
+/// χ² at the solution is at most the χ² quantile of their dimension at the upper tail
+/// 0.01/n, for n robust edges ([`REFIT_TAIL`]; 4 times that in the first round), are solved by least squares with the others left out, and the split is made
 /// again at that solution, until it stops changing (at most [`REFIT_ROUNDS`] times); the
 /// refit is kept when its truncated least-squares cost is not above the DCS solution's. DCS
 /// finds the inliers; the refit removes the bias DCS leaves on inliers whose χ² exceeds Φ
 /// (33 of 112 true loop closures of the car route above, 4.6 cm ATE off the least-squares
-/// optimum), so a clean graph ends at its least-squares optimum.
+/// optimum), so a clean graph ends at its least-squares optimum. The tail is divided by n so
+/// that a clean graph whose information is right keeps every loop closure with probability
+/// 0.99, however many it has.
 pub fn solve(
     graph: &PoseGraph,
     initial: &BTreeMap<u64, Vertex>,
@@ -313,15 +315,23 @@ pub fn solve(
 /// At most this many least-squares refits of the inliers for [`RobustMethod::Auto`].
 pub const REFIT_ROUNDS: usize = 5;
 
-/// The refit's threshold in its first rounds, in multiples of χ²₀.₉₉: it narrows to the
+/// The refit's threshold in its first rounds, in multiples of its quantile: it narrows to the
 /// quantile as the solution leaves the bias of DCS, so that inliers DCS had strained are
 /// not left out for good (with the quantile from the first round, 18 of 112 true loop
 /// closures of a simulated car route stayed out and the result stayed 5.9 cm off the
 /// optimum; with 4 times it, all came back and it ended at the optimum).
 const REFIT_WIDENING: [f64; 2] = [4.0, 1.0];
 
-/// The refit of [`solve`] for `auto`: least squares on the robust edges whose χ² is at most
-/// χ²₀.₉₉ of their dimension (a weight of 1, the others 0), until the split repeats.
+/// The chance that any one inlier of a refit is left out, if the noise is as the scaled
+/// information says: each robust edge is tested at `REFIT_TAIL / n` for n robust edges
+/// (Bonferroni). With a fixed 0.99 quantile, 1 % of the true loop closures of a graph whose
+/// information is right were cut: 2 of 176 on a simulated 125-pose 3D grid, which then ended
+/// 1 cm and 29 χ² off its least-squares optimum.
+const REFIT_TAIL: f64 = 0.01;
+
+/// The refit of [`solve`] for `auto`: least squares on the robust edges whose χ² is within
+/// the refit's quantile of their dimension (a weight of 1, the others 0), until the split
+/// repeats.
 fn refit(
     graph: &PoseGraph,
     initial: &BTreeMap<u64, Vertex>,
@@ -334,13 +344,14 @@ fn refit(
     let before = consensus(graph, &solved.problem, initial)?;
     let mut current: Option<(RobustProblem, usize)> = None;
     let mut split: Option<Vec<bool>> = None;
+    let tail = REFIT_TAIL / robust.len().max(1) as f64;
     for round in 0..REFIT_ROUNDS {
         let widen = REFIT_WIDENING.get(round).copied().unwrap_or(1.0);
         let at = current.as_ref().map_or(&solved.problem, |(p, _)| p);
         let vertices = crate::posegraph::solution(&at.built.problem, initial)?;
         let inlier: Vec<bool> = crate::posegraph::edge_chi2(graph, &vertices, convention)?
             .into_iter()
-            .map(|(chi2, dim)| chi2 <= widen * chi2_quantile_99(dim.max(1)))
+            .map(|(chi2, dim)| chi2 <= widen * chi2_quantile(dim.max(1), tail))
             .collect();
         if widen == 1.0 && split.as_ref() == Some(&inlier) {
             break;

@@ -154,15 +154,16 @@ fn auto_keeps_the_least_squares_optimum_of_a_clean_graph_and_drops_outliers() {
     };
 
     // The information is the noise's, so about 1 % of the true loop closures lie beyond the
-    // χ² 0.99 quantile and are left out: the result stays within centimetres.
+    // χ² 0.99 quantile; the refit tests each at 0.01/n for n closures, keeps them all, and
+    // ends at the least-squares optimum.
     let clean = solve(&graph);
     let result = solution(&clean.problem.built.problem, &start).unwrap();
     let off = ate(&result, &optimum);
-    assert!(off < 0.05, "auto moved a clean graph by {off} m");
+    assert!(off < 1e-4, "auto moved a clean graph by {off} m");
     let dropped = clean.problem.rejected().unwrap().len();
     let loops = graph.loop_closures().count();
-    assert!(
-        dropped * 50 <= loops,
+    assert_eq!(
+        dropped, 0,
         "{dropped} of {loops} true loop closures dropped"
     );
     // 30 false loop closures between random poses
@@ -265,6 +266,12 @@ fn auto_and_gnc_on_a_3d_grid_where_a_third_of_the_edges_are_outliers() {
     });
     let start = initial_values(&graph, Initialization::File).unwrap();
     let (optimum, _) = least_squares(&graph, &start);
+    // Clean, `auto` keeps every loop closure: with a fixed 0.99 quantile it left out 2 of
+    // 176 on a grid like this one and ended 1 cm off.
+    let (result, rejected) = solve_rejecting(&graph, &start, RobustMethod::Auto);
+    assert!(rejected.is_empty(), "clean: {} rejected", rejected.len());
+    let off = ate(&result, &optimum);
+    assert!(off < 1e-4, "clean: {off} m off the least-squares optimum");
     let spoiled = corrupt(
         &graph,
         &CorruptOptions {
