@@ -276,14 +276,15 @@ pub struct Solved {
 ///
 /// [`RobustMethod::Auto`] is DCS with Φ = 1 solved this way, then refitted: the edges whose
 /// χ² at the solution is at most the χ² quantile of their dimension at the upper tail
-/// 0.01/n, for n robust edges ([`REFIT_TAIL`]; 4 times that in the first round), are solved by least squares with the others left out, and the split is made
-/// again at that solution, until it stops changing (at most [`REFIT_ROUNDS`] times); the
-/// refit is kept when its truncated least-squares cost is not above the DCS solution's. DCS
-/// finds the inliers; the refit removes the bias DCS leaves on inliers whose χ² exceeds Φ
-/// (33 of 112 true loop closures of the car route above, 4.6 cm ATE off the least-squares
-/// optimum), so a clean graph ends at its least-squares optimum. The tail is divided by n so
-/// that a clean graph whose information is right keeps every loop closure with probability
-/// 0.99, however many it has.
+/// 0.01/n, for n robust edges (4 times that in the first round), are solved by least
+/// squares with the others left out, and the split is made again at that solution, until
+/// it stops changing (at most [`REFIT_ROUNDS`] times); the refit is kept when its truncated
+/// least-squares cost is not above the DCS solution's. DCS finds the inliers; the refit
+/// removes the bias DCS leaves on inliers whose χ² exceeds Φ (33 of 112 true loop closures
+/// of the car route above, 4.6 cm ATE off the least-squares optimum), so a clean graph ends
+/// at its least-squares optimum. The tail is divided by n so that a clean graph whose
+/// information is right keeps every loop closure with probability 0.99, however many it
+/// has.
 pub fn solve(
     graph: &PoseGraph,
     initial: &BTreeMap<u64, Vertex>,
