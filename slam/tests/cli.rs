@@ -202,7 +202,10 @@ fn json_in(dir: &Path, args: &[&str]) -> serde_json::Value {
 
 /// The program's JSON on the demo graph, a robust run and a calibration run is what it was
 /// before the library-first refactor (issue 10): `tests/golden/*.json` were printed by the
-/// program at commit 9ec3dad with the same arguments.
+/// program at commit 9ec3dad with the same arguments. `robust.json` changed once since, on
+/// purpose: with `auto`'s refit at the tail 0.01/n instead of the 0.99 quantile, the 4 true
+/// loop closures it used to reject (355, 721, 849, 1435) are kept, and the final χ² (the
+/// outliers' included) rose by 1098.
 #[test]
 fn output_is_what_it_was_before_the_refactor() {
     let dir = tempfile::tempdir().unwrap();
