@@ -8,23 +8,13 @@
 //!   is absent.
 
 use sextant_core::Optimizer as _;
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, SamplingMode, criterion_group, criterion_main};
+use sextant_benches::dataset;
 use sextant_benches::timing::median;
 use sextant_core::{GaussNewton, Options};
 use sextant_slam::posegraph::{ErrorConvention, build_problem};
-
-/// `sphere2500.g2o` in `$SEXTANT_DATASETS`, else in `<workspace>/../shared/datasets`.
-fn dataset(name: &str) -> PathBuf {
-    match std::env::var_os("SEXTANT_DATASETS") {
-        Some(dir) => PathBuf::from(dir).join(name),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/datasets")
-            .join(name),
-    }
-}
 
 #[allow(clippy::print_stdout)]
 fn sphere2500(c: &mut Criterion) {

@@ -13,8 +13,7 @@
 
 #![allow(clippy::print_stdout)]
 
-use std::path::PathBuf;
-
+use sextant_benches::dataset;
 use sextant_core::{OptimizerSpec, Options};
 use sextant_slam::SlamError;
 use sextant_slam::corrupt::{CorruptOptions, OutlierMode, corrupt};
@@ -28,15 +27,6 @@ const SLOW: f64 = 30.0;
 /// The files, and the methods timed on each.
 const FILES: [&str; 2] = ["M3500.g2o", "city10000.g2o"];
 const METHODS: [&str; 3] = ["auto", "sc", "dcs:1"];
-
-fn dataset(name: &str) -> PathBuf {
-    match std::env::var_os("SEXTANT_DATASETS") {
-        Some(dir) => PathBuf::from(dir).join(name),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/datasets")
-            .join(name),
-    }
-}
 
 /// One row: what is solved, and its best time so far.
 struct Row {

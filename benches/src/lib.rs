@@ -1,4 +1,5 @@
-//! Benchmarks of sextant. The criterion benchmarks live in `benches/`:
+//! Benchmarks of sextant. The benchmarks live in `benches/` (criterion, but for `robust`, a table
+//! of whole solves):
 //!
 //! | bench | what |
 //! | --- | --- |
@@ -8,6 +9,18 @@
 //! | `robust` | robust solves of M3500 and City10000 with 1000 outliers against the clean L2 solve |
 //!
 //! Run them with `cargo bench -p sextant-benches`. This library holds what the benches share:
-//! the paired timing of two factors ([`timing`]).
+//! the paired timing of two factors ([`timing`]) and where the datasets are ([`dataset`]).
+
+use std::path::PathBuf;
 
 pub mod timing;
+
+/// The shared dataset `name`: in `$SEXTANT_DATASETS`, else in `<workspace>/../shared/datasets`.
+pub fn dataset(name: &str) -> PathBuf {
+    match std::env::var_os("SEXTANT_DATASETS") {
+        Some(dir) => PathBuf::from(dir).join(name),
+        None => PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../shared/datasets")
+            .join(name),
+    }
+}
