@@ -21,7 +21,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use sextant_core::{Observer, Optimizer, OptimizerSpec, Summary};
+use sextant_core::{Observer, Optimizer, OptimizerKind, OptimizerSpec, Summary};
 use sextant_manifolds::Se3;
 
 use crate::SlamError;
@@ -46,8 +46,13 @@ pub struct Job {
     pub robust: RobustMethod,
     /// Which edges the robust method goes on.
     pub robust_on: Selection,
-    /// The optimiser, its linear solver, threads and limits.
+    /// The optimiser, its linear solver, threads and limits. Its `kind` is run only when
+    /// [`optimizer_named`](Job::optimizer_named) is set; otherwise [`solve`] runs
+    /// [`default_optimizer`] for the graph.
     pub optimizer: OptimizerSpec,
+    /// Whether `optimizer.kind` was chosen by the user. Default false: the optimiser is
+    /// [`default_optimizer`]'s choice for the graph and the robust method.
+    pub optimizer_named: bool,
     /// A ground truth (g2o vertices, TUM/KITTI or "x y θ" lines) to compute ATE and RPE.
     pub ground_truth: Option<PathBuf>,
 }
@@ -146,8 +151,7 @@ pub struct Outcome {
 /// 500 random outliers, SC from the chordal guess ended 31.8 m off, from the file's 0.010 m).
 pub fn start(graph: &PoseGraph, job: &Job) -> Result<Start, SlamError> {
     let t = Instant::now();
-    let robust_graph =
-        job.robust != RobustMethod::None || graph.edges.iter().any(|e| e.robust.is_some());
+    let robust_graph = has_robust_edges(graph, job.robust);
     let (values, how, note) = match job.init {
         Initialization::Auto if robust_graph => (
             initial_values(graph, Initialization::File)?,
@@ -173,6 +177,45 @@ pub fn start(graph: &PoseGraph, job: &Job) -> Result<Start, SlamError> {
         note,
         seconds: t.elapsed().as_secs_f64(),
     })
+}
+
+/// Whether `graph` solved with `robust` has robust edges: a robust method, or robust records
+/// in the file (Vertigo's switchable and max-mixture edges).
+fn has_robust_edges(graph: &PoseGraph, robust: RobustMethod) -> bool {
+    robust != RobustMethod::None || graph.edges.iter().any(|e| e.robust.is_some())
+}
+
+/// The optimiser a [`Job`] runs when none is named: Levenberg-Marquardt on a least-squares
+/// graph, Dogleg on a graph with robust edges (a robust method, or robust records in the
+/// file).
+///
+/// Robust edges change their weight (DCS, M-estimators, GNC) or bring variables of their own
+/// (switches, covariances), and Levenberg-Marquardt then crawls: once a Gauss-Newton step
+/// fails, its damped steps must each lower the cost, and the damping hovers between 1e-5 and
+/// 1e-3 with every other step rejected. Dogleg keeps the Gauss-Newton step whenever it fits
+/// its trust region and a rejected step costs no new solve. Measured with
+/// `robust_benchmark --optimizer lm|dogleg` (one thread, 2026-12-21):
+/// - City10000 with 1000 random outliers (seed 1), switchable constraints: LM 530
+///   iterations and 88 s (its first solve stuck with 8210 of 11688 closures switched off,
+///   then the graduated fallback), Dogleg 45 iterations and 7.5 s, both 1.6 mm ATE off the
+///   clean optimum;
+/// - M3500 with 1000 random outliers: SC 1.12 → 1.15 s, DCS 0.45 → 0.20 s, `auto` 0.53 →
+///   0.22 s, DCE 43 s (29.6 m off) → 8.1 s (15.2 m off);
+/// - edges-only Intel and M3500, 0, 100 and 500 random and local-group outliers, 3 seeds,
+///   `auto`, SC and DCS: the same success and precision/recall in every cell, the solve time
+///   over the clean solve's at most 6.2× (LM: 16×);
+/// - Sphere2500, the same cells from the file's guess and from the edges: the same success
+///   and precision/recall; DCS and `auto` about as fast, SC with 100-500 random outliers
+///   slower (36-41 iterations against 27, 1.1-1.5× the time).
+///
+/// Least squares keeps Levenberg-Marquardt, which takes Gauss-Newton's iterations on the
+/// shared pose graphs (the side-by-side table of the README).
+pub fn default_optimizer(graph: &PoseGraph, robust: RobustMethod) -> OptimizerKind {
+    if has_robust_edges(graph, robust) {
+        OptimizerKind::Dogleg
+    } else {
+        OptimizerKind::LevenbergMarquardt
+    }
 }
 
 /// One line on what [`init::auto`] chose.
@@ -206,7 +249,11 @@ pub fn solve(
 ) -> Result<Outcome, SlamError> {
     let graph = &loaded.graph;
     let t = Instant::now();
-    let mut optimizer = job.optimizer.build(observer);
+    let mut spec = job.optimizer.clone();
+    if !job.optimizer_named {
+        spec.kind = default_optimizer(graph, job.robust);
+    }
+    let mut optimizer = spec.build(observer);
     let solved = robust::solve(
         graph,
         &start.values,

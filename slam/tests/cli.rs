@@ -205,7 +205,9 @@ fn json_in(dir: &Path, args: &[&str]) -> serde_json::Value {
 /// program at commit 9ec3dad with the same arguments. `robust.json` changed once since, on
 /// purpose: with `auto`'s refit at the tail 0.01/n instead of the 0.99 quantile, the 4 true
 /// loop closures it used to reject (355, 721, 849, 1435) are kept, and the final χ² (the
-/// outliers' included) rose by 1098.
+/// outliers' included) rose by 1098; and again when robust graphs got Dogleg as their
+/// default optimiser (`pipeline::default_optimizer`): the optimiser's name, and 215
+/// iterations instead of 214 to the same χ².
 #[test]
 fn output_is_what_it_was_before_the_refactor() {
     let dir = tempfile::tempdir().unwrap();

@@ -65,6 +65,7 @@ fn every_optimizer_and_solver_reaches_the_optimum() {
                 linear_solver,
                 ..OptimizerSpec::default()
             },
+            optimizer_named: true,
             ..Job::default()
         };
         let out = run(&loaded, "demo", &job, None).unwrap();
@@ -223,6 +224,9 @@ fn robust_methods_survive_a_corrupted_graph() {
     let l2 = report(RobustMethod::None);
     assert!(l2.ate_rmse.unwrap() > 2.0, "L2 ATE {:?}", l2.ate_rmse);
     assert!(l2.rejected.is_empty());
+    // With no optimiser named, least squares runs Levenberg-Marquardt and every robust
+    // method (the file's own robust records too, below) Dogleg (`default_optimizer`).
+    assert_eq!(l2.optimizer, "Levenberg-Marquardt");
 
     let gnc = report(RobustMethod::GncTls(None));
     assert!(gnc.ate_rmse.unwrap() < 0.15, "{gnc:?}");
@@ -236,6 +240,7 @@ fn robust_methods_survive_a_corrupted_graph() {
 
     let dcs = report(RobustMethod::Dcs(1.0));
     assert!(dcs.ate_rmse.unwrap() < 0.3, "{dcs:?}");
+    assert_eq!((gnc.optimizer, dcs.optimizer), ("Dogleg", "Dogleg"));
 
     let switchable = Loaded {
         graph: spoil(OutlierMode::Group, 2, true).graph,
@@ -252,6 +257,7 @@ fn robust_methods_survive_a_corrupted_graph() {
     .report;
     assert!(sc.robust_edges > 50, "{sc:?}");
     assert!(sc.ate_rmse.unwrap() < 1.0, "{sc:?}");
+    assert_eq!(sc.optimizer, "Dogleg");
 }
 
 /// `sextant optimize --json` prints the pipeline's report, field for field: the program is a

@@ -62,9 +62,10 @@ pub struct OptimizeArgs {
     /// Where to write the optimised graph (.g2o, .graph), or its trajectory (.tum, .kitti).
     #[arg(short, long)]
     output: Option<PathBuf>,
-    /// The optimiser.
-    #[arg(long, value_enum, default_value = "lm")]
-    optimizer: OptimizerArg,
+    /// The optimiser; by default lm on a least-squares graph and dogleg on one with robust
+    /// edges (a robust method, or robust records in the file).
+    #[arg(long, value_enum)]
+    optimizer: Option<OptimizerArg>,
     /// The linear solver. The Schur ones eliminate the landmarks first.
     #[arg(long, value_enum, default_value = "cholesky")]
     linear_solver: SolverArg,
@@ -129,9 +130,9 @@ impl OptimizeArgs {
             },
             optimizer: OptimizerSpec {
                 kind: match self.optimizer {
-                    OptimizerArg::Lm => OptimizerKind::LevenbergMarquardt,
-                    OptimizerArg::Gn => OptimizerKind::GaussNewton,
-                    OptimizerArg::Dogleg => OptimizerKind::Dogleg,
+                    Some(OptimizerArg::Lm) | None => OptimizerKind::LevenbergMarquardt,
+                    Some(OptimizerArg::Gn) => OptimizerKind::GaussNewton,
+                    Some(OptimizerArg::Dogleg) => OptimizerKind::Dogleg,
                 },
                 linear_solver: match self.linear_solver {
                     SolverArg::Cholesky => LinearSolverKind::Cholesky,
@@ -149,6 +150,7 @@ impl OptimizeArgs {
                     ..Options::default()
                 },
             },
+            optimizer_named: self.optimizer.is_some(),
             ground_truth: self.ground_truth.clone(),
         }
     }
