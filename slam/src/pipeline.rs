@@ -193,14 +193,15 @@ fn has_robust_edges(graph: &PoseGraph, robust: RobustMethod) -> bool {
 /// (switches, covariances), and Levenberg-Marquardt then crawls: once a Gauss-Newton step
 /// fails, its damped steps must each lower the cost, and the damping hovers between 1e-5 and
 /// 1e-3 with every other step rejected. Dogleg keeps the Gauss-Newton step whenever it fits
-/// its trust region and a rejected step costs no new solve. Measured with
-/// `robust_benchmark --optimizer lm|dogleg` (one thread, 2026-12-21):
+/// its trust region and a rejected step costs no new solve. Measured on one thread
+/// (`cargo bench -p sextant-benches --bench robust`, `sextant optimize --threads 1`,
+/// `robust_benchmark --optimizer lm|dogleg`; 2026-12-18 for LM, 2026-12-21 for Dogleg):
 /// - City10000 with 1000 random outliers (seed 1), switchable constraints: LM 530
-///   iterations and 88 s (its first solve stuck with 8210 of 11688 closures switched off,
-///   then the graduated fallback), Dogleg 45 iterations and 7.5 s, both 1.6 mm ATE off the
-///   clean optimum;
+///   iterations and 226.6 s (its first solve stuck with 8210 of 11688 closures switched
+///   off, then the graduated fallback), Dogleg 45 iterations and 7.4 s, both 1.6 mm ATE off
+///   the clean optimum;
 /// - M3500 with 1000 random outliers: SC 1.12 → 1.15 s, DCS 0.45 → 0.20 s, `auto` 0.53 →
-///   0.22 s, DCE 43 s (29.6 m off) → 8.1 s (15.2 m off);
+///   0.22 s, DCE 43 s (29.6 m off) → 8.1 s (15.2 m off), LM → Dogleg;
 /// - edges-only Intel and M3500, 0, 100 and 500 random and local-group outliers, 3 seeds,
 ///   `auto`, SC and DCS: the same success and precision/recall in every cell, the solve time
 ///   over the clean solve's at most 6.2× (LM: 16×);
