@@ -1073,6 +1073,14 @@ type DoglegSteps = (Vec<f64>, Vec<f64>, Vec<f64>, f64);
 /// step when it lies inside the trust region ‖Dδ‖ ≤ Δ, else the steepest-descent (Cauchy) step
 /// cut at Δ, else the point where the path between them leaves the region. A rejected step
 /// reuses both steps and costs no solve.
+///
+/// **Non-monotone Gauss-Newton steps**, as in [`LevenbergMarquardt`]: a full Gauss-Newton
+/// step (inside the region) is also accepted when its cost is below the largest of the costs
+/// before the last four accepted steps, and the radius then stays. Switchable constraints on
+/// City10000 with 1000 grouped outliers (`sextant corrupt --mode group --seed 1`) raise the
+/// cost on every other Gauss-Newton step; the monotone rule rejected each, halved the radius
+/// and crawled (100 iterations, 4.2 m off the optimum), the non-monotone one took 24, as
+/// Gauss-Newton does.
 pub struct Dogleg {
     core: Core,
     /// The initial radius Δ₀ in scaled variables. Default 1e4.
@@ -1139,6 +1147,8 @@ impl Dogleg {
     fn iterate(initial_radius: f64, run: &mut Run<'_>) -> Result<Termination, Error> {
         let mut radius = initial_radius;
         let mut steps = None;
+        // The costs before the last accepted steps, for the non-monotone test.
+        let mut recent: Vec<f64> = Vec::with_capacity(LevenbergMarquardt::NONMONOTONE_WINDOW);
         for iteration in 1..=run.options.max_iterations {
             let gradient_norm = run.gradient_norm();
             if gradient_norm <= run.options.gradient_tolerance {
@@ -1161,7 +1171,8 @@ impl Dogleg {
                     .sqrt()
             };
             let (gn_norm, sd_norm) = (scaled(gn), scaled(cauchy));
-            let delta: Vec<f64> = if gn_norm <= radius {
+            let full_step = gn_norm <= radius;
+            let delta: Vec<f64> = if full_step {
                 gn.clone()
             } else if sd_norm >= radius {
                 cauchy.iter().map(|v| v * radius / sd_norm).collect()
@@ -1208,8 +1219,17 @@ impl Dogleg {
                 Some(e) if predicted > 0.0 => (old - e.cost) / predicted,
                 _ => -1.0,
             };
+            // A full Gauss-Newton step may raise the cost for a while (non-monotone
+            // acceptance, as in Levenberg-Marquardt); the radius then stays as it is.
+            let reference = recent.iter().fold(old, |m: f64, c| m.max(*c));
+            let nonmonotone = matches!(&trial, Some(e) if full_step && rho <= 1e-3
+                && predicted > 0.0 && e.cost < reference);
             match trial {
-                Some(e) if rho > 1e-3 => {
+                Some(e) if rho > 1e-3 || nonmonotone => {
+                    if recent.len() == LevenbergMarquardt::NONMONOTONE_WINDOW {
+                        recent.remove(0);
+                    }
+                    recent.push(old);
                     let new = run.accept_evaluated(e)?.cost;
                     steps = None;
                     record.accepted = true;
@@ -1221,7 +1241,7 @@ impl Dogleg {
             }
             if rho > 0.75 {
                 radius = radius.max(3.0 * scaled_norm).min(Self::MAX_RADIUS);
-            } else if rho < 0.25 {
+            } else if rho < 0.25 && !nonmonotone {
                 radius = 0.5 * radius.min(scaled_norm);
                 if radius < Self::MIN_RADIUS {
                     stop = stop.or(Some(Termination::NoProgress));

@@ -193,21 +193,26 @@ fn has_robust_edges(graph: &PoseGraph, robust: RobustMethod) -> bool {
 /// (switches, covariances), and Levenberg-Marquardt then crawls: once a Gauss-Newton step
 /// fails, its damped steps must each lower the cost, and the damping hovers between 1e-5 and
 /// 1e-3 with every other step rejected. Dogleg keeps the Gauss-Newton step whenever it fits
-/// its trust region and a rejected step costs no new solve. Measured on one thread
+/// its trust region, accepts it non-monotonically as Levenberg-Marquardt does before its
+/// first failure, and a rejected step costs no new solve. Measured on one thread
 /// (`cargo bench -p sextant-benches --bench robust`, `sextant optimize --threads 1`,
 /// `robust_benchmark --optimizer lm|dogleg`; 2026-12-18 for LM, 2026-12-21 for Dogleg):
 /// - City10000 with 1000 random outliers (seed 1), switchable constraints: LM 530
 ///   iterations and 226.6 s (its first solve stuck with 8210 of 11688 closures switched
-///   off, then the graduated fallback), Dogleg 45 iterations and 7.4 s, both 1.6 mm ATE off
+///   off, then the graduated fallback), Dogleg 40 iterations and 7.4 s, both 1.6 mm ATE off
 ///   the clean optimum;
+/// - from the files' vertices, SC and DCS on M3500 and City10000 with 100, 500 and 1000
+///   random, local, group and local-group outliers, 3 seeds: every run within 0.1 m of the
+///   clean optimum, precision 1.000 in every cell (with a monotone Dogleg SC missed one
+///   City10000 run with 1000 grouped outliers, 4.2 m off after 100 iterations);
 /// - M3500 with 1000 random outliers: SC 1.12 → 1.15 s, DCS 0.45 → 0.20 s, `auto` 0.53 →
 ///   0.22 s, DCE 43 s (29.6 m off) → 8.1 s (15.2 m off), LM → Dogleg;
 /// - edges-only Intel and M3500, 0, 100 and 500 random and local-group outliers, 3 seeds,
 ///   `auto`, SC and DCS: the same success and precision/recall in every cell, the solve time
 ///   over the clean solve's at most 6.2× (LM: 16×);
 /// - Sphere2500, the same cells from the file's guess and from the edges: the same success
-///   and precision/recall; DCS and `auto` about as fast, SC with 100-500 random outliers
-///   slower (36-41 iterations against 27, 1.1-1.5× the time).
+///   and precision/recall (within 0.002), the same iterations, and faster in every cell (SC
+///   with 500 random outliers: 17.6× the clean solve against 27.8×).
 ///
 /// Least squares keeps Levenberg-Marquardt, which takes Gauss-Newton's iterations on the
 /// shared pose graphs (the side-by-side table of the README).
