@@ -205,11 +205,12 @@ fn has_robust_edges(graph: &PoseGraph, robust: RobustMethod) -> bool {
 ///   random, local, group and local-group outliers, 3 seeds: every run within 0.1 m of the
 ///   clean optimum, precision 1.000 in every cell (with a monotone Dogleg SC missed one
 ///   City10000 run with 1000 grouped outliers, 4.2 m off after 100 iterations);
-/// - M3500 with 1000 random outliers: SC 1.12 → 1.15 s, DCS 0.45 → 0.20 s, `auto` 0.53 →
-///   0.22 s, DCE 43 s (29.6 m off) → 8.1 s (15.2 m off), LM → Dogleg;
+/// - M3500 with 1000 random outliers, LM → Dogleg: SC 35 → 24 iterations, DCS 12 → 9
+///   (0.45 → 0.21 s), `auto` 17 → 14 (0.53 → 0.24 s); DCE fails with both (770 and 580
+///   iterations, about 30 m off, 41-43 s);
 /// - edges-only Intel and M3500, 0, 100 and 500 random and local-group outliers, 3 seeds,
-///   `auto`, SC and DCS: the same success and precision/recall in every cell, the solve time
-///   over the clean solve's at most 6.2× (LM: 16×);
+///   `auto`, SC and DCS: the same success and precision/recall in every cell, the same or
+///   fewer iterations, the solve time over the clean solve's at most 8.8× (LM: 16×);
 /// - Sphere2500, the same cells from the file's guess and from the edges: the same success
 ///   and precision/recall (within 0.002), the same iterations, and faster in every cell (SC
 ///   with 500 random outliers: 17.6× the clean solve against 27.8×).
