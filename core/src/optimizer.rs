@@ -899,8 +899,6 @@ struct Damping {
 impl LevenbergMarquardt {
     const NAME: &'static str = "Levenberg-Marquardt";
     const MAX_LAMBDA: f64 = 1e32;
-    /// How many earlier costs a Gauss-Newton step may be measured against.
-    const NONMONOTONE_WINDOW: usize = 4;
 
     /// A Levenberg-Marquardt optimiser with `options`.
     pub fn new(options: Options) -> Self {
@@ -931,8 +929,7 @@ impl LevenbergMarquardt {
         };
         let mut schedule = Schedule::new(&settings);
         let mut damping = vec![0.0; n];
-        // The costs before the last accepted steps, for the non-monotone test.
-        let mut recent: Vec<f64> = Vec::with_capacity(Self::NONMONOTONE_WINDOW);
+        let mut recent = RecentCosts::default();
         for iteration in 1..=run.options.max_iterations {
             let gradient_norm = run.gradient_norm();
             if gradient_norm <= run.options.gradient_tolerance {
@@ -974,16 +971,13 @@ impl LevenbergMarquardt {
             let old = run.current.cost;
             let mut stop = None;
             // A Gauss-Newton step may raise the cost for a while (non-monotone acceptance).
-            let reference = recent.iter().fold(old, |m: f64, c| m.max(*c));
+            let reference = recent.reference(old);
             match outcome {
                 Some((e, predicted))
                     if predicted > 0.0
                         && (old - e.cost > 0.0 || (lambda == 0.0 && e.cost < reference)) =>
                 {
                     let rho = (old - e.cost) / predicted;
-                    if recent.len() == Self::NONMONOTONE_WINDOW {
-                        recent.remove(0);
-                    }
                     recent.push(old);
                     let new = run.accept_evaluated(e)?.cost;
                     schedule.accepted(rho, &settings);
@@ -1008,6 +1002,31 @@ impl LevenbergMarquardt {
             }
         }
         Ok(Termination::MaxIterations)
+    }
+}
+
+/// The costs before the last accepted steps, for the non-monotone acceptance of
+/// Gauss-Newton steps (Grippo, Lampariello & Lucidi 1986) in [`LevenbergMarquardt`] and
+/// [`Dogleg`].
+#[derive(Default)]
+struct RecentCosts(Vec<f64>);
+
+impl RecentCosts {
+    /// How many earlier costs a Gauss-Newton step may be measured against.
+    const WINDOW: usize = 4;
+
+    /// The cost a Gauss-Newton step from `current` must stay below: the largest of `current`
+    /// and the remembered costs.
+    fn reference(&self, current: f64) -> f64 {
+        self.0.iter().fold(current, |m, c| m.max(*c))
+    }
+
+    /// Remembers the cost before an accepted step, forgetting the oldest beyond the window.
+    fn push(&mut self, cost: f64) {
+        if self.0.len() == Self::WINDOW {
+            self.0.remove(0);
+        }
+        self.0.push(cost);
     }
 }
 
@@ -1147,8 +1166,7 @@ impl Dogleg {
     fn iterate(initial_radius: f64, run: &mut Run<'_>) -> Result<Termination, Error> {
         let mut radius = initial_radius;
         let mut steps = None;
-        // The costs before the last accepted steps, for the non-monotone test.
-        let mut recent: Vec<f64> = Vec::with_capacity(LevenbergMarquardt::NONMONOTONE_WINDOW);
+        let mut recent = RecentCosts::default();
         for iteration in 1..=run.options.max_iterations {
             let gradient_norm = run.gradient_norm();
             if gradient_norm <= run.options.gradient_tolerance {
@@ -1221,14 +1239,11 @@ impl Dogleg {
             };
             // A full Gauss-Newton step may raise the cost for a while (non-monotone
             // acceptance, as in Levenberg-Marquardt); the radius then stays as it is.
-            let reference = recent.iter().fold(old, |m: f64, c| m.max(*c));
+            let reference = recent.reference(old);
             let nonmonotone = matches!(&trial, Some(e) if full_step && rho <= 1e-3
                 && predicted > 0.0 && e.cost < reference);
             match trial {
                 Some(e) if rho > 1e-3 || nonmonotone => {
-                    if recent.len() == LevenbergMarquardt::NONMONOTONE_WINDOW {
-                        recent.remove(0);
-                    }
                     recent.push(old);
                     let new = run.accept_evaluated(e)?.cost;
                     steps = None;
