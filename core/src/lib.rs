@@ -52,13 +52,13 @@ pub use error::Error;
 pub use factor::Factor;
 pub use key::{Key, KeyAllocator, KeyRange, symbols};
 pub use linearize::Evaluation;
-pub use marginals::Marginals;
+pub use marginals::{Marginals, mahalanobis};
 pub use noise::{NoiseError, NoiseModel};
 pub use numeric::{JacobianCheck, NumericDiff, check_jacobians, numeric_jacobian};
 pub use optimizer::{
     Dogleg, GaussNewton, IterationRecord, LevenbergMarquardt, Observer, Optimizer, OptimizerKind,
     OptimizerSpec, Options, Summary, Termination,
 };
-pub use problem::{FactorId, GaugeWarning, Problem};
+pub use problem::{FactorId, GaugeWarning, Problem, WhitenedLinearization};
 pub use robust::{RobustKernel, RobustMode};
 pub use values::{Values, Variable, downcast};

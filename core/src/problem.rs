@@ -4,6 +4,7 @@
 use std::collections::HashSet;
 use std::sync::Arc;
 
+use nalgebra::{DMatrix, DVector};
 use sextant_manifolds::Manifold;
 
 use crate::error::Error;
@@ -13,6 +14,11 @@ use crate::linearize::{Evaluation, Structure};
 use crate::noise::NoiseModel;
 use crate::robust::{RobustKernel, RobustMode};
 use crate::values::{Values, Variable};
+
+/// A factor's whitened residual R r, its whitened Jacobian R J (column-major, the variables'
+/// blocks in key order) and the tangent dimension of each variable
+/// ([`Problem::whitened_linearization`]).
+pub type WhitenedLinearization = (DVector<f64>, DMatrix<f64>, Vec<usize>);
 
 /// The handle of a factor in a [`Problem`]; stays valid until the factor is removed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -315,6 +321,27 @@ impl Problem {
         entry.factor.evaluate(&vars, &mut r, None)?;
         entry.noise.whiten(&mut r);
         Ok(r.iter().map(|v| v * v).sum())
+    }
+
+    /// Factor `id` linearised at the current values, whitened by its noise model and without
+    /// its kernel: R r and R J, J = ∂r(x ⊕ δ)/∂δ at 0 with the variables' column blocks in key
+    /// order (constant variables included), and the tangent dimension of each variable.
+    ///
+    /// # Errors
+    /// [`Error::MissingFactor`] for an id that is not a factor; a variable missing or of the
+    /// wrong type.
+    pub fn whitened_linearization(&self, id: FactorId) -> Result<WhitenedLinearization, Error> {
+        let entry = self.entry(id).ok_or(Error::MissingFactor(id.0))?;
+        let vars = crate::numeric::gather(entry.factor.keys(), &self.values)?;
+        let m = entry.factor.residual_dim();
+        let dims: Vec<usize> = vars.iter().map(|v| v.tangent_dim()).collect();
+        let mut r = vec![0.0; m];
+        let mut jac = vec![0.0; m * dims.iter().sum::<usize>()];
+        entry.factor.evaluate(&vars, &mut r, Some(&mut jac))?;
+        entry.noise.whiten(&mut r);
+        entry.noise.whiten_jacobian(&mut jac);
+        let cols = jac.len() / m.max(1);
+        Ok((DVector::from_vec(r), DMatrix::from_vec(m, cols, jac), dims))
     }
 
     /// Each factor's kernel weight ρ′(sᵢ) at the current values, sᵢ = ‖Rᵢ rᵢ‖² (see

@@ -346,6 +346,70 @@ fn marginals_match_the_dense_inverse() {
     ));
 }
 
+/// b − a − z over two points of the plane: a linear factor.
+struct Offset {
+    z: Vector2<f64>,
+}
+
+impl Residual<4, 2> for Offset {
+    type Vars = (Vector2<f64>, Vector2<f64>);
+    fn residual<T: Real>(&self, (a, b): (Vector2<T>, Vector2<T>)) -> SVector<T, 2> {
+        b - a - self.z.map(lit::<T>)
+    }
+}
+
+#[test]
+fn compatibility_is_the_rise_of_the_optimum_a_factor_would_cause() {
+    // A chain x0 (constant) → x1 → x2 → x3 of offsets, and a closure x3 − x0 that disagrees
+    // with it. The problem is linear, so D² is the exact rise of the optimum's χ².
+    let chain = || {
+        let mut p = Problem::new();
+        for i in 0..4 {
+            p.add_variable(X(i), Vector2::new(0.3 * i as f64, -0.1));
+        }
+        p.set_constant(X(0), true).unwrap();
+        for (i, (x, y, s)) in (0u64..).zip([(1.0, 0.2, 0.5), (0.9, -0.1, 0.3), (1.2, 0.4, 0.7)]) {
+            let noise = NoiseModel::from_sigmas(&[s, 2.0 * s]).unwrap();
+            let f = AutoDiff::new(
+                [X(i), X(i + 1)],
+                Offset {
+                    z: Vector2::new(x, y),
+                },
+            );
+            p.add_factor(f, noise).unwrap();
+        }
+        p
+    };
+    let closure = || {
+        AutoDiff::new(
+            [X(0), X(3)],
+            Offset {
+                z: Vector2::new(4.1, -0.9),
+            },
+        )
+    };
+    let noise = NoiseModel::from_sigmas(&[0.2, 0.4]).unwrap();
+    let (mut without, mut with) = (chain(), chain());
+    GaussNewton::default().optimize(&mut without).unwrap();
+    let before = without.evaluate(RobustMode::Triggs).unwrap().chi2;
+    let mut marginals = Marginals::new(&without).unwrap();
+    let id = without.add_factor(closure(), noise.clone()).unwrap();
+    let d2 = marginals.compatibility(&without, id).unwrap();
+    with.add_factor(closure(), noise).unwrap();
+    GaussNewton::default().optimize(&mut with).unwrap();
+    let after = with.evaluate(RobustMode::Triggs).unwrap().chi2;
+    assert!(d2 > 1.0, "the closure disagrees: D² {d2}");
+    assert!(
+        (d2 - (after - before)).abs() < 1e-9 * after,
+        "D² {d2} against the rise {}",
+        after - before
+    );
+    assert!(matches!(
+        marginals.compatibility(&without, sextant_core::FactorId(99)),
+        Err(Error::MissingFactor(99))
+    ));
+}
+
 #[test]
 fn autodiff_matches_the_analytic_jacobian() {
     let (p, _) = pose_graph(8, false);

@@ -31,7 +31,7 @@ use crate::io::{self, Format, Loaded};
 use crate::metrics::{Alignment, TrajectoryErrors, evaluate, matched};
 use crate::plot::PlotData;
 use crate::posegraph::{ErrorConvention, solution};
-use crate::robust::{self, RobustMethod, Selection};
+use crate::robust::{self, RobustMethod, Selection, Strategy};
 
 /// What to do with a graph: everything `sextant optimize` takes but the files.
 #[derive(Clone, Debug, Default)]
@@ -46,6 +46,9 @@ pub struct Job {
     pub robust: RobustMethod,
     /// Which edges the robust method goes on.
     pub robust_on: Selection,
+    /// Return the robust method's own estimate: no least-squares refit of the edges that
+    /// switchable constraints or DCS keep ([`robust::Strategy::refit`]). Default false.
+    pub no_refit: bool,
     /// The optimiser, its linear solver, threads and limits. Its `kind` is run only when
     /// [`optimizer_named`](Job::optimizer_named) is set; otherwise [`solve`] runs
     /// [`default_optimizer`] for the graph.
@@ -267,7 +270,10 @@ pub fn solve(
         job.convention,
         name,
         job.robust,
-        job.robust_on,
+        Strategy {
+            selection: job.robust_on,
+            refit: !job.no_refit,
+        },
         |p| optimizer.optimize(p),
     )?;
     let summaries = &solved.summaries;

@@ -13,7 +13,7 @@ use sextant_slam::init::{self, Initialization, initial_values};
 use sextant_slam::io;
 use sextant_slam::metrics::{Alignment, evaluate, matched};
 use sextant_slam::posegraph::{ErrorConvention, build_problem, solution};
-use sextant_slam::robust::{self, RobustMethod, Selection};
+use sextant_slam::robust::{self, RobustMethod, Selection, Strategy};
 use sextant_slam::synthetic::{
     CarOptions, GridOptions, ManhattanOptions, car_route, grid, manhattan,
 };
@@ -73,7 +73,7 @@ fn solve_rejecting(
         ErrorConvention::G2o,
         "",
         method,
-        Selection::LoopClosures,
+        Strategy::default(),
         lm,
     )
     .unwrap();
@@ -132,6 +132,38 @@ fn switchable_constraints_and_dcs_from_a_drifted_edges_only_route() {
     }
 }
 
+/// A loop closure that alone corrects a long drift: on this simulated car route with 100
+/// random outliers, the refit left out the true closures 1101 → 2500 and 1301 → 2899 (χ²
+/// about 10⁵ at a solution without them) and ended metres off, until the edges left out
+/// were tested for compatibility with the others and put back.
+#[test]
+fn closures_that_alone_correct_a_long_drift_are_readmitted() {
+    let (mut graph, _) = car_route(&CarOptions {
+        poses: 4500,
+        seed: 2,
+        ..CarOptions::default()
+    });
+    graph.vertices.clear();
+    let start = initial_values(&graph, Initialization::File).unwrap();
+    let (optimum, _) = least_squares(&graph, &start);
+    let spoiled = corrupt(
+        &graph,
+        &CorruptOptions {
+            outliers: 100,
+            seed: 2,
+            ..CorruptOptions::default()
+        },
+    )
+    .unwrap();
+    let truth: Vec<usize> = spoiled.outliers.clone();
+    for method in [RobustMethod::Auto, RobustMethod::Switchable(1.0)] {
+        let (result, rejected) = solve_rejecting(&spoiled.graph, &start, method);
+        let off = ate(&result, &optimum);
+        assert!(off < 0.01, "{method}: {off} m off the outlier-free optimum");
+        assert_eq!(rejected, truth, "{method}: the edges rejected");
+    }
+}
+
 #[test]
 fn auto_keeps_the_least_squares_optimum_of_a_clean_graph_and_drops_outliers() {
     let (mut graph, _) = manhattan(&ManhattanOptions {
@@ -147,7 +179,7 @@ fn auto_keeps_the_least_squares_optimum_of_a_clean_graph_and_drops_outliers() {
             ErrorConvention::G2o,
             "",
             RobustMethod::Auto,
-            Selection::LoopClosures,
+            Strategy::default(),
             lm,
         )
         .unwrap()

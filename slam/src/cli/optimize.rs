@@ -94,7 +94,7 @@ pub struct OptimizeArgs {
     /// A ground truth (g2o vertices, or one "x y θ" line per pose) to compute ATE and RPE.
     #[arg(long)]
     ground_truth: Option<PathBuf>,
-    /// A robust method for the edges --robust-on picks: none, huber:K, cauchy:K, gm:K,
+    /// A robust method for the edges --robust-on picks: none, auto, huber:K, cauchy:K, gm:K,
     /// tukey:K, dcs:PHI, sc[:SIGMA], sc-sigmoid, dce, cdce, maxmix:W[:S], gnc-tls, gnc-gm.
     /// With none, edges the file itself makes robust (Vertigo's switchable and max-mixture
     /// records) keep their method.
@@ -104,6 +104,11 @@ pub struct OptimizeArgs {
     /// all.
     #[arg(long, value_enum, default_value = "loop-closures")]
     robust_on: RobustOnArg,
+    /// Keep the robust method's own estimate: no least-squares refit of the edges that sc,
+    /// sc-sigmoid or dcs keep, and no readmission of the compatible ones they reject (auto
+    /// always refits).
+    #[arg(long)]
+    no_refit: bool,
     /// Print one JSON object with the results on stdout.
     #[arg(long)]
     json: bool,
@@ -128,6 +133,7 @@ impl OptimizeArgs {
                 RobustOnArg::LoopClosures => Selection::LoopClosures,
                 RobustOnArg::All => Selection::All,
             },
+            no_refit: self.no_refit,
             optimizer: OptimizerSpec {
                 kind: match self.optimizer {
                     Some(OptimizerArg::Lm) | None => OptimizerKind::LevenbergMarquardt,
