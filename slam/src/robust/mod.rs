@@ -363,7 +363,7 @@ pub fn solve(
     if !(method == RobustMethod::Auto || (strategy.refit && refits(method))) {
         return Ok(solved);
     }
-    let scale = method_scale(graph, &solved.problem, initial)?;
+    let mut scale = method_scale(graph, &solved.problem, initial)?;
     let test = test_scale(scale);
     log::debug!("variance factor at the method's solution: {scale:.3e}");
     if test < RESOLVE_BELOW {
@@ -384,9 +384,9 @@ pub fn solve(
         {
             solved.problem = again.problem;
             solved.winner = offset + again.winner;
+            scale = method_scale(graph, &solved.problem, initial)?;
         }
     }
-    let scale = method_scale(graph, &solved.problem, initial)?;
     let t = std::time::Instant::now();
     refit(graph, initial, path, &mut solved, scale, &mut optimize)?;
     log::debug!("refit: {:.3} s", t.elapsed().as_secs_f64());
@@ -647,8 +647,8 @@ fn readmitted(
     tail: f64,
 ) -> Result<BTreeSet<usize>, SlamError> {
     let problem = &refit.built.problem;
-    let scale = posterior_variance_factor(problem)?;
     let weights: BTreeMap<FactorId, f64> = problem.kernel_weights()?.into_iter().collect();
+    let scale = posterior_variance_factor(problem, &weights)?;
     let out: Vec<(FactorId, usize)> = refit
         .robust
         .iter()
@@ -699,9 +699,9 @@ fn readmitted(
 
 /// The a-posteriori variance of unit weight σ̂₀² = χ²/(m − n) of a least-squares solution
 /// (Förstner & Wrobel 2016, "Photogrammetric Computer Vision", §4.2.3): χ² and m the whitened
-/// squared norms and residual rows of the factors `problem` weighs (kernel weight above 0),
-/// n the tangent dimensions of its free variables; clamped to [[`MIN_VARIANCE_FACTOR`], 1],
-/// and 1 when m ≤ n.
+/// squared norms and residual rows of the factors of `problem` whose kernel weight
+/// (`weights`) is above 0, n the tangent dimensions of its free variables; clamped to
+/// [[`MIN_VARIANCE_FACTOR`], 1], and 1 when m ≤ n.
 ///
 /// The readmission test takes it rather than the median of [`variance_factor`], because it
 /// counts the redundancy the fit takes: the median of a simulated car route's few loop
@@ -709,8 +709,10 @@ fn readmitted(
 /// closes a long loop, with D² = 8.8 against a test of 7.9 at 0.34, stayed out. On M3500 (σ̂₀²
 /// 0.024) the information as stated let a group of consistent outliers back in, which bent
 /// the solution 5.5 m (`corrupt --mode group`, 500 outliers, seed 1).
-fn posterior_variance_factor(problem: &Problem) -> Result<f64, SlamError> {
-    let weights: BTreeMap<FactorId, f64> = problem.kernel_weights()?.into_iter().collect();
+fn posterior_variance_factor(
+    problem: &Problem,
+    weights: &BTreeMap<FactorId, f64>,
+) -> Result<f64, SlamError> {
     let (mut sum, mut rows) = (0.0, 0usize);
     for (id, norm) in problem.squared_norms()? {
         let w = weights.get(&id).copied().unwrap_or(1.0);
