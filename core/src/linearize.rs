@@ -945,13 +945,20 @@ impl pulp::WithSimd for Target<'_> {
             let j = &self.j_buf[l.j_off()..l.j_off() + l.m() * l.n()];
             let own = &self.slots[l.slots.range()];
             let pairs = &self.pairs[l.pairs.range()];
-            // Literal residual dimensions (a reprojection's 2, the 3 and 6 of planar and
-            // spatial pose graphs) let the compiler unroll the inlined kernel's dot products.
-            match l.m() {
-                2 => self.add(own, pairs, r, j, 2),
-                3 => self.add(own, pairs, r, j, 3),
-                6 => self.add(own, pairs, r, j, 6),
-                m => self.add(own, pairs, r, j, m),
+            // Literal residual and Jacobian sizes (the between factors and priors of planar
+            // and spatial pose graphs, a reprojection onto a 9-parameter camera and a point)
+            // let the compiler unroll and vectorise the products; other literal residual
+            // dimensions at least unroll the dot products.
+            match (l.m(), l.n()) {
+                (3, 6) => self.add_dense::<3, 6>(own, pairs, r, j),
+                (3, 3) => self.add_dense::<3, 3>(own, pairs, r, j),
+                (6, 12) => self.add_dense::<6, 12>(own, pairs, r, j),
+                (6, 6) => self.add_dense::<6, 6>(own, pairs, r, j),
+                (2, 12) => self.add_dense::<2, 12>(own, pairs, r, j),
+                (2, _) => self.add(own, pairs, r, j, 2),
+                (3, _) => self.add(own, pairs, r, j, 3),
+                (6, _) => self.add(own, pairs, r, j, 6),
+                (m, _) => self.add(own, pairs, r, j, m),
             }
         }
     }
@@ -962,44 +969,91 @@ impl Target<'_> {
     /// `pairs` its blocks of H, `r` its m residuals and `j` its m × n Jacobian (column-major).
     #[inline(always)]
     fn add(&mut self, own: &[Slot], pairs: &[Pair], r: &[f64], j: &[f64], m: usize) {
-        let offs = self.offsets;
         let col = |c: usize| &j[c * m..(c + 1) * m];
         let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        self.place(
+            own,
+            pairs,
+            |c| dot(col(c), r),
+            |row, c| dot(col(row), col(c)),
+        );
+    }
+
+    /// [`Target::add`] for a literal m × n Jacobian: Jᵀr and JᵀJ in full on the stack first
+    /// (a few dozen products that vectorise), then placed.
+    #[inline(always)]
+    fn add_dense<const M: usize, const N: usize>(
+        &mut self,
+        own: &[Slot],
+        pairs: &[Pair],
+        r: &[f64],
+        j: &[f64],
+    ) {
+        let (Some(r), Some(j)) = (r.get(..M), j.get(..M * N)) else {
+            return self.add(own, pairs, r, j, M);
+        };
+        let mut g = [0.0; N];
+        let mut jtj = [[0.0; N]; N];
+        for c in 0..N {
+            let jc = &j[c * M..(c + 1) * M];
+            g[c] = jc.iter().zip(r).map(|(x, y)| x * y).sum();
+            for (a, v) in jtj[c].iter_mut().enumerate() {
+                *v = j[a * M..(a + 1) * M]
+                    .iter()
+                    .zip(jc)
+                    .map(|(x, y)| x * y)
+                    .sum();
+            }
+        }
+        self.place(own, pairs, |c| g[c], |row, c| jtj[c][row]);
+    }
+
+    /// Adds a factor's terms to the gradient and H: `grad(c)` is entry c of its Jᵀr and
+    /// `jtj(row, c)` entry (row, c) of its JᵀJ, in its Jacobian's columns; `own` are its
+    /// variable slots, `pairs` its blocks of H.
+    #[inline(always)]
+    fn place(
+        &mut self,
+        own: &[Slot],
+        pairs: &[Pair],
+        grad: impl Fn(usize) -> f64,
+        jtj: impl Fn(usize, usize) -> f64 + Copy,
+    ) {
+        let offs = self.offsets;
         for slot in own {
             if let Some(b) = slot.block() {
                 for i in 0..offs[b + 1] - offs[b] {
-                    self.gradient[offs[b] + i] += dot(col(slot.col() + i), r);
+                    self.gradient[offs[b] + i] += grad(slot.col() + i);
                 }
             }
         }
         // Each variable's own diagonal block is implied (no `Pair` stored for it).
         for &slot in own {
-            self.block(col, (slot, slot), Place::Diagonal, 0);
+            self.block(jtj, (slot, slot), Place::Diagonal, 0);
         }
         for p in pairs {
             let slots = (own[p.row_slot as usize], own[p.col_slot as usize]);
-            self.block(col, slots, p.place, p.base as usize);
+            self.block(jtj, slots, p.place, p.base as usize);
         }
     }
 
     /// Adds J_rᵀ J_c to the block of H of the slots (r, c), stored at `place` and `base` (see
-    /// [`Pair`]); `col(k)` is column k of the factor's Jacobian.
+    /// [`Pair`]); `jtj(row, c)` is entry (row, c) of the factor's JᵀJ.
     #[inline(always)]
-    fn block<'j>(
+    fn block(
         &mut self,
-        col: impl Fn(usize) -> &'j [f64],
+        jtj: impl Fn(usize, usize) -> f64,
         (rs, cs): (Slot, Slot),
         place: Place,
         base: usize,
     ) {
-        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
         let offs = self.offsets;
         let (Some(bi), Some(bj)) = (rs.block(), cs.block()) else {
             return;
         };
         let (di, dj, oj) = (offs[bi + 1] - offs[bi], offs[bj + 1] - offs[bj], offs[bj]);
         for k in 0..dj {
-            let jc = col(cs.col() + k);
+            let c = cs.col() + k;
             // A diagonal block stores rows k.. of its column k; an off-diagonal one all of its
             // rows, after the column's diagonal part and the blocks above it; a split one is a
             // dense block of its own.
@@ -1022,7 +1076,7 @@ impl Target<'_> {
                 }
             };
             for (i, v) in dst.iter_mut().enumerate() {
-                *v += dot(col(rs.col() + first + i), jc);
+                *v += jtj(rs.col() + first + i, c);
             }
         }
     }

@@ -237,16 +237,14 @@ impl NoiseModel {
             Kind::Unit(_) => {}
             Kind::Isotropic { inv_sigma, .. } => r.iter_mut().for_each(|v| *v *= inv_sigma),
             Kind::Diagonal(w) => r.iter_mut().zip(w).for_each(|(v, w)| *v *= w),
-            Kind::Full { packed, .. } => {
-                // Row i of the upper-triangular R reads entries ≥ i only, so a top-down pass
-                // can overwrite r in place.
-                let mut rest = packed.as_slice();
-                for i in 0..r.len() {
-                    let (row, tail) = rest.split_at(r.len() - i);
-                    rest = tail;
-                    r[i] = row.iter().zip(&r[i..]).map(|(a, b)| a * b).sum();
-                }
-            }
+            Kind::Full { packed, .. } => match r.len() {
+                // The residual sizes of planar and spatial pose graphs, with their loops
+                // unrolled: the generic walk cost a 2D pose graph's linearisation a quarter
+                // of its instructions.
+                3 => upper_times::<3>(packed, r),
+                6 => upper_times::<6>(packed, r),
+                _ => upper_times_dyn(packed, r),
+            },
         }
     }
 
@@ -258,15 +256,75 @@ impl NoiseModel {
         if m == 0 || matches!(self.kind, Kind::Unit(_)) {
             return;
         }
-        for col in jacobian.chunks_exact_mut(m) {
-            self.whiten(col);
+        match &self.kind {
+            Kind::Full { packed, .. } if m == 3 => jacobian
+                .chunks_exact_mut(3)
+                .for_each(|c| upper_times::<3>(packed, c)),
+            Kind::Full { packed, .. } if m == 6 => jacobian
+                .chunks_exact_mut(6)
+                .for_each(|c| upper_times::<6>(packed, c)),
+            _ => jacobian.chunks_exact_mut(m).for_each(|c| self.whiten(c)),
         }
+    }
+}
+
+/// v ← R v for the upper-triangular R whose rows are packed (row i holds R[i, i..]). Row i
+/// reads entries ≥ i only, so a top-down pass can overwrite v in place.
+fn upper_times_dyn(packed: &[f64], v: &mut [f64]) {
+    let mut rest = packed;
+    for i in 0..v.len() {
+        let (row, tail) = rest.split_at(v.len() - i);
+        rest = tail;
+        v[i] = row.iter().zip(&v[i..]).map(|(a, b)| a * b).sum();
+    }
+}
+
+/// [`upper_times_dyn`] for a literal size `M`, which the compiler unrolls.
+#[inline(always)]
+fn upper_times<const M: usize>(packed: &[f64], v: &mut [f64]) {
+    let (Some(packed), Some(v)) = (packed.get(..M * (M + 1) / 2), v.get_mut(..M)) else {
+        return upper_times_dyn(packed, v);
+    };
+    let mut start = 0;
+    for i in 0..M {
+        let mut sum = 0.0;
+        for k in i..M {
+            sum += packed[start + k - i] * v[k];
+        }
+        v[i] = sum;
+        start += M - i;
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn unrolled_sizes_whiten_as_the_general_walk() {
+        for m in [3, 6] {
+            let a = DMatrix::from_fn(m, m, |i, j| ((i * 7 + j * 3) as f64 * 0.61).sin());
+            let info = &a * a.transpose() + DMatrix::identity(m, m);
+            let noise = NoiseModel::from_information(info.clone()).unwrap();
+            let Kind::Full { packed, .. } = &noise.kind else {
+                panic!("a full information is a full model");
+            };
+            let j: Vec<f64> = (0..2 * m).map(|k| (k as f64 * 0.3).cos()).collect();
+            let mut general = j.clone();
+            general
+                .chunks_exact_mut(m)
+                .for_each(|c| upper_times_dyn(packed, c));
+            let mut unrolled = j.clone();
+            noise.whiten_jacobian(&mut unrolled);
+            assert_eq!(general, unrolled);
+            let mut r = j[..m].to_vec();
+            noise.whiten(&mut r);
+            let v = nalgebra::DVector::from_column_slice(&j[..m]);
+            let chi2: f64 = r.iter().map(|x| x * x).sum();
+            let expected = (v.transpose() * &info * &v)[0];
+            assert!((chi2 - expected).abs() < 1e-12 * expected);
+        }
+    }
 
     #[test]
     fn whitening_gives_the_mahalanobis_norm() {

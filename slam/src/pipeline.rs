@@ -264,6 +264,8 @@ pub fn solve(
         spec.kind = default_optimizer(graph, job.robust);
     }
     let mut optimizer = spec.build(observer);
+    // A capped first stage runs on its own optimiser, built on first use.
+    let mut capped: Option<(usize, Box<dyn Optimizer>)> = None;
     let solved = robust::solve(
         graph,
         &start.values,
@@ -274,7 +276,20 @@ pub fn solve(
             selection: job.robust_on,
             refit: !job.no_refit,
         },
-        |p| optimizer.optimize(p),
+        |p, cap| match cap {
+            None => optimizer.optimize(p),
+            Some(n) => {
+                if capped.as_ref().is_none_or(|(m, _)| *m != n) {
+                    let mut s = spec.clone();
+                    s.options.max_iterations = s.options.max_iterations.min(n);
+                    capped = Some((n, s.build(None)));
+                }
+                match capped.as_mut() {
+                    Some((_, o)) => o.optimize(p),
+                    None => optimizer.optimize(p),
+                }
+            }
+        },
     )?;
     let summaries = &solved.summaries;
     let summary = Summary::merge(summaries, solved.winner).ok_or(SlamError::NotSolved)?;

@@ -18,10 +18,12 @@ use sextant_slam::synthetic::{
     CarOptions, GridOptions, ManhattanOptions, car_route, grid, manhattan,
 };
 
-fn lm(problem: &mut Problem) -> Result<Summary, sextant_core::Error> {
+fn lm(problem: &mut Problem, cap: Option<usize>) -> Result<Summary, sextant_core::Error> {
+    let defaults = Options::default();
     LevenbergMarquardt::new(Options {
         num_threads: 1,
-        ..Options::default()
+        max_iterations: cap.unwrap_or(defaults.max_iterations),
+        ..defaults
     })
     .optimize(problem)
 }
@@ -29,7 +31,7 @@ fn lm(problem: &mut Problem) -> Result<Summary, sextant_core::Error> {
 /// The least-squares optimum from `start`, and its χ².
 fn least_squares(graph: &PoseGraph, start: &BTreeMap<u64, Vertex>) -> (BTreeMap<u64, Vertex>, f64) {
     let mut built = build_problem(graph, start, ErrorConvention::G2o, "").unwrap();
-    let summary = lm(&mut built.problem).unwrap();
+    let summary = lm(&mut built.problem, None).unwrap();
     (solution(&built.problem, start).unwrap(), summary.final_chi2)
 }
 
@@ -110,7 +112,7 @@ fn auto_closes_the_loops_of_a_drifted_edges_only_route() {
         Selection::LoopClosures,
     )
     .unwrap();
-    once.optimize(lm).unwrap();
+    once.optimize(|p| lm(p, None)).unwrap();
     let stuck = solution(&once.built.problem, &start).unwrap();
     assert!(ate(&stuck, &optimum) > 0.5, "a single solve is not stuck");
     let off = ate(&solve(&graph, &start, RobustMethod::Auto), &optimum);

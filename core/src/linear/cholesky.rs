@@ -1,6 +1,7 @@
 //! Sparse Cholesky LLᵀ with a symbolic analysis done once per pattern, and the machinery it
 //! shares with [`SparseLdlt`](super::SparseLdlt) (pattern checks, ordering, symbolic factor,
-//! preallocated numeric buffers).
+//! preallocated numeric buffers). Systems of small blocks go to the factorisation by blocks
+//! of [`block`](super::block).
 
 use std::fmt;
 
@@ -16,6 +17,7 @@ use faer::sparse::linalg::cholesky::{
 use faer::sparse::{FaerError, SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
 
+use super::block::BlockFactor;
 use super::{JacobianSystem, LinearSolver, LinearSolverError, SparseSystem};
 
 /// The fill-reducing ordering of a sparse symmetric factorisation.
@@ -186,22 +188,35 @@ fn inverse_permutation(perm: &[usize], n: usize) -> Result<Vec<usize>, LinearSol
     Ok(inv)
 }
 
-/// AMD on the graph of H's variable blocks, expanded to their scalar columns, or `None` when
-/// every block is a single column (or the blocks do not tile H, which callers building H by
-/// hand may leave so).
+/// The block permutation `perm` of [`block_order`] expanded to H's scalar columns.
 ///
 /// Ordering the block graph instead of the scalar one follows CHOLMOD's and Ceres' practice
 /// for block-structured systems (Ceres orders the block pattern before its sparse Cholesky,
 /// `ceres/internal/reorder_program.cc`): the graph is smaller by the block size, so AMD is
 /// faster, and a block's columns stay consecutive, so they form supernodes of at least the
 /// block's width.
-fn block_amd(h: &SparseSystem) -> Result<Option<Vec<usize>>, LinearSolverError> {
+fn block_amd(h: &SparseSystem, perm: &[usize]) -> Vec<usize> {
+    let offsets = &h.block_offsets;
+    perm.iter()
+        .flat_map(|&b| offsets[b]..offsets[b + 1])
+        .collect()
+}
+
+/// Whether H's variable blocks tile it, each at least one column.
+fn blocks_tile(h: &SparseSystem) -> bool {
+    let offsets = &h.block_offsets;
+    offsets.first() == Some(&0)
+        && offsets.last() == Some(&h.n)
+        && offsets.windows(2).all(|w| w[0] < w[1])
+}
+
+/// AMD on the graph of H's variable blocks: `perm[new] = old block`, or `None` when every
+/// block is a single column (or the blocks do not tile H, which callers building H by hand
+/// may leave so).
+fn block_order(h: &SparseSystem) -> Result<Option<Vec<usize>>, LinearSolverError> {
     let offsets = &h.block_offsets;
     let blocks = offsets.len().saturating_sub(1);
-    let tiles = offsets.first() == Some(&0)
-        && offsets.last() == Some(&h.n)
-        && offsets.windows(2).all(|w| w[0] < w[1]);
-    if !tiles || blocks == h.n {
+    if !blocks_tile(h) || blocks == h.n {
         return Ok(None);
     }
     let mut block_of = vec![0usize; h.n];
@@ -240,11 +255,28 @@ fn block_amd(h: &SparseSystem) -> Result<Option<Vec<usize>>, LinearSolverError> 
         MemStack::new(&mut mem),
     )
     .map_err(faer_error)?;
-    Ok(Some(
-        perm.iter()
-            .flat_map(|&b| offsets[b]..offsets[b + 1])
-            .collect(),
-    ))
+    Ok(Some(perm))
+}
+
+/// The largest variable block that [`SymbolicFactor`] factorises by blocks
+/// ([`BlockFactor`]) rather than with faer's kernels. With the 6 × 6 blocks of 3D pose
+/// graphs faer's supernodal factorisation was faster (parking-garage 0.084 s against
+/// 0.094 s, sphere2500 0.169 s against 0.210 s, four Gauss-Newton iterations).
+const BLOCK_FACTOR_MAX_DIM: usize = 3;
+
+/// The densest factor, in flops per value of L (Σ height² × width over its panels, over
+/// their values), that [`BlockFactor`] computes: past it the fill makes tall panels, where
+/// faer's supernodal kernels win (City10000, 54: 6 % slower by blocks; M3500, 23, and Intel,
+/// 17: a third faster).
+const BLOCK_FACTOR_MAX_DENSITY: f64 = 40.0;
+
+/// Whether LLᵀ of `h` may go through [`BlockFactor`]: its blocks (ordered by AMD) are at
+/// most [`BLOCK_FACTOR_MAX_DIM`] wide.
+fn use_block_factor(kind: Kind, h: &SparseSystem) -> bool {
+    kind == Kind::Llt
+        && h.block_offsets
+            .windows(2)
+            .all(|w| w[1] - w[0] <= BLOCK_FACTOR_MAX_DIM)
 }
 
 /// Which numeric factorisation a [`SymbolicFactor`] computes.
@@ -272,6 +304,8 @@ pub(super) struct SymbolicFactor {
     /// The number of right-hand-side columns `mem` is sized for.
     mem_rhs_cols: usize,
     factored: bool,
+    /// The factor by blocks, used instead of faer's when [`use_block_factor`] holds.
+    block: Option<BlockFactor>,
 }
 
 impl fmt::Debug for SymbolicFactor {
@@ -282,6 +316,7 @@ impl fmt::Debug for SymbolicFactor {
             .field("n", &self.diag.len())
             .field("factor_values", &self.l_values.len())
             .field("factored", &self.factored)
+            .field("by_blocks", &self.block.is_some())
             .finish_non_exhaustive()
     }
 }
@@ -299,6 +334,7 @@ impl SymbolicFactor {
             mem: MemBuffer::new(StackReq::EMPTY),
             mem_rhs_cols: 0,
             factored: false,
+            block: None,
         }
     }
 
@@ -339,7 +375,22 @@ impl SymbolicFactor {
         self.pattern = None;
         self.symbolic = None;
         self.factored = false;
+        self.block = None;
         check_system(h)?;
+        let blocks = match ordering {
+            Ordering::Amd => block_order(h)?,
+            _ => None,
+        };
+        if let Some(perm) = &blocks
+            && use_block_factor(self.kind, h)
+        {
+            let block = BlockFactor::analyze(h, perm)?;
+            if block.density() <= BLOCK_FACTOR_MAX_DENSITY {
+                self.block = Some(block);
+                self.diag = h.diag.clone();
+                return Ok(());
+            }
+        }
         let n = h.n;
         let pattern =
             SymbolicSparseColMat::new_checked(n, n, h.col_ptr.clone(), None, h.row_idx.clone());
@@ -349,7 +400,7 @@ impl SymbolicFactor {
         let computed: Option<Vec<usize>>;
         let perm = match ordering {
             Ordering::Amd => {
-                computed = block_amd(h)?;
+                computed = blocks.map(|perm| block_amd(h, &perm));
                 computed.as_ref()
             }
             Ordering::Identity => {
@@ -401,6 +452,17 @@ impl SymbolicFactor {
         damping: &[f64],
     ) -> Result<(), LinearSolverError> {
         self.factored = false;
+        if let Some(block) = &mut self.block {
+            if !block.matches(h) || h.diag != self.diag {
+                return Err(LinearSolverError::Invalid(
+                    "the system's pattern differs from the analysed one; call analyze again".into(),
+                ));
+            }
+            check_damping(h.n, damping)?;
+            block.factorize(h, damping)?;
+            self.factored = true;
+            return Ok(());
+        }
         let (Some(pattern), Some(symbolic)) = (&self.pattern, &self.symbolic) else {
             return Err(LinearSolverError::Invalid(
                 "solve called before analyze".into(),
@@ -485,6 +547,9 @@ impl SymbolicFactor {
         rhs: &mut [f64],
         ncols: usize,
     ) -> Result<(), LinearSolverError> {
+        if let Some(block) = self.block.as_ref().filter(|_| self.factored) {
+            return block.solve(rhs, ncols);
+        }
         let Some(symbolic) = self.symbolic.as_ref().filter(|_| self.factored) else {
             return Err(LinearSolverError::Invalid(
                 "no successful factorisation to solve with".into(),
@@ -522,7 +587,16 @@ impl SymbolicFactor {
 
     /// The number of values of the analysed factor L.
     pub(super) fn len(&self) -> Option<usize> {
-        self.symbolic.as_ref().map(|s| s.len_val())
+        match &self.block {
+            Some(block) => Some(block.len()),
+            None => self.symbolic.as_ref().map(|s| s.len_val()),
+        }
+    }
+
+    /// Whether the last analysis chose the factorisation by blocks.
+    #[cfg(test)]
+    pub(super) fn uses_blocks(&self) -> bool {
+        self.block.is_some()
     }
 
     /// Whether faer chose its supernodal variant in the last analysis.
@@ -673,8 +747,10 @@ sparse_direct_solver! {
     /// faer.
     ///
     /// [`analyze`](LinearSolver::analyze) computes the fill-reducing ordering and the symbolic
-    /// factor once per pattern (supernodal for systems of 6×6 or larger blocks, else faer's
-    /// automatic choice) and allocates the factor values and scratch; every
+    /// factor once per pattern (by blocks when every variable block is at most 3 wide and the
+    /// fill is moderate, as in planar pose graphs; faer's supernodal kernels for systems of
+    /// 6×6 or larger blocks; else faer's automatic choice) and allocates the factor values and
+    /// scratch; every
     /// [`solve`](LinearSolver::solve) then only refactorises numerically into those buffers.
     /// faer's dynamic regularisation is off, so a matrix that is not positive definite is
     /// reported as [`LinearSolverError::NotPositiveDefinite`], with the column in the original
@@ -828,5 +904,26 @@ mod tests {
         let mut short = good;
         short.values.pop();
         assert!(check_system(&short).is_err());
+    }
+
+    #[test]
+    fn cholesky_takes_the_block_factor_for_small_blocks_only() {
+        use crate::linear::block::tests::system;
+        use nalgebra::DVector;
+        for (dims, blocks) in [(vec![3; 30], true), (vec![6; 10], false)] {
+            let (a, h) = system(&dims, 10, 6);
+            let mut s = SparseCholesky::default();
+            s.analyze(&h, None).unwrap();
+            assert_eq!(s.factor.uses_blocks(), blocks, "{dims:?}");
+            let b: Vec<f64> = (0..h.n).map(|i| i as f64).collect();
+            let mut x = vec![0.0; h.n];
+            s.solve(&h, None, &[], &b, &mut x).unwrap();
+            let expected = a.cholesky().unwrap().solve(&DVector::from_vec(b));
+            let err = (DVector::from_vec(x) - &expected).amax();
+            assert!(err < 1e-10 * expected.amax(), "{dims:?}: error {err}");
+            // A pattern other than the analysed one is refused, not misread.
+            let (_, other) = system(&dims, 12, 7);
+            assert!(s.factorize(&other, &[]).is_err());
+        }
     }
 }

@@ -10,6 +10,7 @@
 //! instead of in the compressed columns: in bundle adjustment that is most of H, stored
 //! without a row index per entry.
 
+mod block;
 mod cholesky;
 mod dense;
 mod ldlt;

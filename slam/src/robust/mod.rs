@@ -236,6 +236,26 @@ impl RobustProblem {
 /// closure far off rejects nearly all (City10000 edges-only under SC: 9866 of 10688).
 pub const STUCK_SHARE: f64 = 0.5;
 
+/// Above this share of its robust edges rejected (and up to [`STUCK_SHARE`]), DCS (and
+/// `auto`) from the given start is compared with DCS from the solution of switchable
+/// constraints: from an edges-only start a drifted stretch can keep its true loop closures
+/// out while the rest of the graph converges, DCS's scales being set by the start's χ² at
+/// once, whereas the switches start at 1, so that the first iterations of switchable
+/// constraints are nearly least squares and move the stretch towards its closures. On
+/// edges-only M3500 with 500 random outliers (bench seeds 7 and 9) DCS rejected 23 and 25 %
+/// of its robust edges (20 % are outliers) and ended 3.7 and 14 m off; from the solution of
+/// switchable constraints it reached the optimum (1.5 mm). DCS with Φ = 100 as the first
+/// stage did too, but took 83 iterations (4 s); capped at 10 or 20 it left the second run
+/// 10–13 m off. The share is no sign of a drift by itself (every run with 500 outliers on
+/// M3500 passes it), so the runs above it pay the second solve.
+pub const WIDE_SHARE: f64 = 0.1;
+
+/// The iterations of switchable constraints that give DCS its second start ([`WIDE_SHARE`]):
+/// enough to move a drifted stretch, not to converge. On the two M3500 runs there 5, 10 and
+/// 15 iterations all led DCS to the optimum; converged, switchable constraints took 32–42
+/// (about 1 s, and on Sphere2500 with 500 outliers several).
+const SWITCHED_START_ITERATIONS: usize = 10;
+
 /// The robust methods whose outcome depends on the start: every one but least squares and
 /// graduated non-convexity, which starts from the least-squares solution by construction.
 fn start_sensitive(method: RobustMethod) -> bool {
@@ -286,7 +306,8 @@ pub struct Solved {
 }
 
 /// Builds and solves `graph` with `method`, robust to the start, with `optimize` (any
-/// optimiser).
+/// optimiser), which is given the problem and at most how many iterations to take (`None`:
+/// its own limit; a first stage that only has to move the graph takes a few).
 ///
 /// A front end's start (odometry chained along a spanning tree) can have drifted so far that
 /// every true loop closure looks like an outlier: switchable constraints switch them all off,
@@ -297,9 +318,12 @@ pub struct Solved {
 /// least squares (Yang, Antonante, Tzoumas & Carlone 2020, "Graduated non-convexity for
 /// robust spatial perception", RA-L 5(2)), which needs no start because its first round is
 /// least squares, and `method` is solved again from that solution, its auxiliary variables
-/// (switches, covariances) at their usual initial values. The run with the lower truncated
-/// least-squares cost ([`consensus`]) wins. Methods that do not depend on the start (least
-/// squares, GNC) are solved once.
+/// (switches, covariances) at their usual initial values. When it rejects more than
+/// [`WIDE_SHARE`] but not more than [`STUCK_SHARE`], part of the graph may have converged and
+/// a drifted stretch not, and DCS and `auto` take the cheaper second start of switchable
+/// constraints' solution. The run with the lower truncated least-squares cost
+/// ([`consensus`]) wins.
+/// Methods that do not depend on the start (least squares, GNC) are solved once.
 ///
 /// Switchable constraints, DCS and [`RobustMethod::Auto`] (DCS with Φ = 1) go on
 /// ([`Strategy::refit`]; `auto` always does):
@@ -342,7 +366,7 @@ pub fn solve(
     path: &str,
     method: RobustMethod,
     strategy: Strategy,
-    mut optimize: impl FnMut(&mut Problem) -> Result<Summary, sextant_core::Error>,
+    mut optimize: impl FnMut(&mut Problem, Option<usize>) -> Result<Summary, sextant_core::Error>,
 ) -> Result<Solved, SlamError> {
     let core = match method {
         RobustMethod::Auto => RobustMethod::Dcs(1.0),
@@ -457,7 +481,7 @@ fn refit(
     path: &str,
     solved: &mut Solved,
     mut scale: f64,
-    optimize: &mut impl FnMut(&mut Problem) -> Result<Summary, sextant_core::Error>,
+    optimize: &mut impl FnMut(&mut Problem, Option<usize>) -> Result<Summary, sextant_core::Error>,
 ) -> Result<(), SlamError> {
     let tail = REFIT_TAIL / solved.problem.robust.len().max(1) as f64;
     let mut forced = BTreeSet::new();
@@ -571,7 +595,7 @@ fn refit_rounds(
     solved: &mut Solved,
     forced: &BTreeSet<usize>,
     mut scale: f64,
-    optimize: &mut impl FnMut(&mut Problem) -> Result<Summary, sextant_core::Error>,
+    optimize: &mut impl FnMut(&mut Problem, Option<usize>) -> Result<Summary, sextant_core::Error>,
 ) -> Result<Option<Refitted>, SlamError> {
     let robust: BTreeSet<usize> = solved.problem.robust.iter().map(|(_, i)| *i).collect();
     if robust.is_empty() {
@@ -616,7 +640,7 @@ fn refit_rounds(
                 }))
             },
         )?;
-        let mut summaries = next.optimize(&mut *optimize)?;
+        let mut summaries = next.optimize(|p| optimize(p, None))?;
         let last = solved.summaries.len() + summaries.len().saturating_sub(1);
         solved.summaries.append(&mut summaries);
         current = Some((next, last));
@@ -733,8 +757,9 @@ fn posterior_variance_factor(
     Ok((sum / (rows - free) as f64).clamp(MIN_VARIANCE_FACTOR, 1.0))
 }
 
-/// [`solve`] without the refit: `method` from the start, and again from a GNC solution when
-/// the first run looks stuck.
+/// [`solve`] without the refit: `method` from the start, and again from a switchable
+/// constraints' or a GNC solution when the first run rejects more than [`WIDE_SHARE`] or
+/// [`STUCK_SHARE`] of its robust edges.
 fn solve_from_start(
     graph: &PoseGraph,
     initial: &BTreeMap<u64, Vertex>,
@@ -742,37 +767,39 @@ fn solve_from_start(
     path: &str,
     method: RobustMethod,
     selection: Selection,
-    optimize: &mut impl FnMut(&mut Problem) -> Result<Summary, sextant_core::Error>,
+    optimize: &mut impl FnMut(&mut Problem, Option<usize>) -> Result<Summary, sextant_core::Error>,
 ) -> Result<Solved, SlamError> {
     let mut first = build(graph, initial, convention, path, method, selection)?;
-    let mut summaries = first.optimize(&mut *optimize)?;
+    let mut summaries = first.optimize(|p| optimize(p, None))?;
     let rejected = first.rejected()?.len() as f64;
-    let stuck = rejected > STUCK_SHARE * first.robust.len() as f64;
-    if !(stuck && start_sensitive(method)) {
+    let robust = first.robust.len() as f64;
+    let helper = if !start_sensitive(method) {
+        None
+    } else if rejected > STUCK_SHARE * robust {
+        Some((RobustMethod::GncTls(None), "graduated non-convexity", None))
+    } else if rejected > WIDE_SHARE * robust && matches!(method, RobustMethod::Dcs(_)) {
+        let cap = Some(SWITCHED_START_ITERATIONS);
+        Some((RobustMethod::Switchable(1.0), "switchable constraints", cap))
+    } else {
+        None
+    };
+    let Some((helper, name, cap)) = helper else {
         let winner = summaries.len().saturating_sub(1);
         return Ok(Solved {
             problem: first,
             summaries,
             winner,
         });
-    }
-    log::warn!(
-        "{rejected} of {} robust edges rejected from the start: solving again from a \
-         graduated non-convexity solution",
-        first.robust.len()
+    };
+    log::info!(
+        "{rejected} of {robust} robust edges rejected from the start: solving again from the \
+         solution of {name}"
     );
-    let mut gnc = build(
-        graph,
-        initial,
-        convention,
-        path,
-        RobustMethod::GncTls(None),
-        selection,
-    )?;
-    summaries.extend(gnc.optimize(&mut *optimize)?);
-    let start = crate::posegraph::solution(&gnc.built.problem, initial)?;
+    let mut helped = build(graph, initial, convention, path, helper, selection)?;
+    summaries.extend(helped.optimize(|p| optimize(p, cap))?);
+    let start = crate::posegraph::solution(&helped.built.problem, initial)?;
     let mut second = build(graph, &start, convention, path, method, selection)?;
-    let again = second.optimize(&mut *optimize)?;
+    let again = second.optimize(|p| optimize(p, None))?;
     let (problem, winner) =
         if consensus(graph, &second, initial, 1.0)? < consensus(graph, &first, initial, 1.0)? {
             (second, summaries.len() + again.len() - 1)
