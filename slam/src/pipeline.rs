@@ -279,15 +279,15 @@ pub fn solve(
         |p, cap| match cap {
             None => optimizer.optimize(p),
             Some(n) => {
-                if capped.as_ref().is_none_or(|(m, _)| *m != n) {
+                if capped.as_ref().is_some_and(|(m, _)| *m != n) {
+                    capped = None;
+                }
+                let (_, o) = capped.get_or_insert_with(|| {
                     let mut s = spec.clone();
                     s.options.max_iterations = s.options.max_iterations.min(n);
-                    capped = Some((n, s.build(None)));
-                }
-                match capped.as_mut() {
-                    Some((_, o)) => o.optimize(p),
-                    None => optimizer.optimize(p),
-                }
+                    (n, s.build(None))
+                });
+                o.optimize(p)
             }
         },
     )?;

@@ -28,6 +28,8 @@ pub(super) struct BlockFactor {
     /// The blocks in elimination order: their dimensions and first original columns.
     dims: Vec<usize>,
     starts: Vec<usize>,
+    /// The blocks' offsets in elimination order (length blocks + 1): the solves' vector.
+    permuted: Vec<usize>,
     /// The block rows below the diagonal of each panel, increasing (in elimination order):
     /// panel j's are `rows[row_ptr[j]..row_ptr[j + 1]]`, each `offsets[k]` rows below the
     /// panel's top.
@@ -77,6 +79,12 @@ impl BlockFactor {
         }
         let dims: Vec<usize> = perm.iter().map(|&b| offs[b + 1] - offs[b]).collect();
         let starts: Vec<usize> = perm.iter().map(|&b| offs[b]).collect();
+        let permuted: Vec<usize> = std::iter::once(0)
+            .chain(dims.iter().scan(0, |end, &d| {
+                *end += d;
+                Some(*end)
+            }))
+            .collect();
 
         // H's block pattern below the diagonal, by column of the permuted matrix.
         let mut below: Vec<Vec<usize>> = vec![Vec::new(); nb];
@@ -147,6 +155,7 @@ impl BlockFactor {
             uniform,
             dims,
             starts,
+            permuted,
             row_ptr,
             rows,
             offsets,
@@ -346,19 +355,13 @@ impl BlockFactor {
 
     /// [`BlockFactor::solve`] for block size `D` (0: the blocks' own).
     fn solve_with<const D: usize>(&self, rhs: &mut [f64]) {
-        let mut y = vec![0.0; self.n];
-        // y's blocks in elimination order.
-        let mut at = Vec::with_capacity(self.dims.len() + 1);
-        at.push(0usize);
-        for &d in &self.dims {
-            at.push(at[at.len() - 1] + d);
-        }
+        let (mut y, at) = (vec![0.0; self.n], self.permuted.as_slice());
         for col in rhs.chunks_exact_mut(self.n.max(1)) {
             for (j, &s) in self.starts.iter().enumerate() {
                 y[at[j]..at[j + 1]].copy_from_slice(&col[s..s + self.dims[j]]);
             }
-            self.forward::<D>(&mut y, &at);
-            self.backward::<D>(&mut y, &at);
+            self.forward::<D>(&mut y, at);
+            self.backward::<D>(&mut y, at);
             for (j, &s) in self.starts.iter().enumerate() {
                 col[s..s + self.dims[j]].copy_from_slice(&y[at[j]..at[j + 1]]);
             }
