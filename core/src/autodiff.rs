@@ -22,6 +22,15 @@
 //!   as `lit` and the measurement), so products with constants and zero Jacobian entries skip
 //!   their lanes. What remains is the lane arithmetic itself and the copies of wide dual
 //!   numbers, which a branch-free jet of the same width would share.
+//! - **The lanes of the first-order rules run in the machine's widest vectors.**
+//!   `Real::push_forward` on `DualVec` is dispatched by `pulp` to code compiled for AVX2 and
+//!   FMA when the processor has them (x86-64's baseline is SSE2), and returns constants at once
+//!   when no input carries a derivative. Callgrind instructions per evaluation, autodiff
+//!   before → after (analytic unchanged): SE(3) between in the g2o chart 7554 → 5715 (analytic
+//!   2101), gyroscope factor 9517 → 7530 (1819); `cargo bench` on the SE(3) Lie-chart
+//!   between 2528 → 869 ns. Output-major loops, a branch-free loop over zero-substituted
+//!   inputs, writing the derivative straight into the Jacobian slices and a second pass per
+//!   variable with narrower duals all cost more (8593–11325 instructions on the gyroscope).
 //! - **No per-variable lanes.** [`Factor::evaluate`] is not told which variables the problem
 //!   holds constant, so every variable gets its lanes.
 
