@@ -85,8 +85,11 @@ impl<const N: usize> Real for DualVec<f64, Const<N>> {
         if eps.iter().all(Option::is_none) {
             return value.map(|v| DualVec::new(v, Derivative::none()));
         }
-        let acc = pulp::Arch::new().dispatch(Lanes { eps, jacobian });
-        core::array::from_fn(|o| DualVec::new(value[o], Derivative::some(acc[o])))
+        pulp::Arch::new().dispatch(Lanes {
+            eps,
+            value,
+            jacobian,
+        })
     }
 }
 
@@ -97,11 +100,12 @@ impl<const N: usize> Real for DualVec<f64, Const<N>> {
 /// N / 2 multiplications and as many additions.
 struct Lanes<'a, const I: usize, const O: usize, const N: usize> {
     eps: [Option<&'a SMatrix<f64, N, 1>>; I],
+    value: [f64; O],
     jacobian: &'a SMatrix<f64, O, I>,
 }
 
 impl<const I: usize, const O: usize, const N: usize> pulp::WithSimd for Lanes<'_, I, O, N> {
-    type Output = [SMatrix<f64, N, 1>; O];
+    type Output = [DualVec<f64, Const<N>>; O];
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) -> Self::Output {
         let mut acc = [SMatrix::<f64, N, 1>::zeros(); O];
@@ -116,7 +120,7 @@ impl<const I: usize, const O: usize, const N: usize> pulp::WithSimd for Lanes<'_
                 }
             }
         }
-        acc
+        core::array::from_fn(|o| DualVec::new(self.value[o], Derivative::some(acc[o])))
     }
 }
 

@@ -207,26 +207,42 @@ impl<T: Real> So3<T> {
     /// R(q) p over first-order duals, R(q) p = p + 2w u×p + 2u×(u×p) for q = (u, w) (the
     /// formula nalgebra evaluates), whose Jacobians are
     /// ∂/∂u = −2w p^ + 2((u·p) I + u pᵀ − 2 p uᵀ), ∂/∂w = 2 u×p and
-    /// ∂/∂p = I + 2w u^ + 2u^², the rotation matrix.
+    /// ∂/∂p = I + 2w u^ + 2u^² = I + 2w u^ + 2(u uᵀ − |u|² I), the rotation matrix. The
+    /// entries are written out: built from nalgebra products (the skew matrices, u^², the
+    /// outer products) the Jacobian took more instructions than its push-forward.
     #[inline(never)]
     fn rotate_first_order(&self, p: &Vector3<T>) -> Vector3<T> {
         let c = self.coords();
-        let q = Vector4::from(reals(c));
-        let pv = Vector3::from(reals([&p.x, &p.y, &p.z]));
-        let (u, w) = (q.xyz(), q.w);
-        let uh = skew(&u);
-        let value = UnitQuaternion::new_unchecked(Quaternion::from(q)) * pv;
-        let ju = (Matrix3::identity() * u.dot(&pv) + u * pv.transpose() - pv * u.transpose() * 2.0)
-            * 2.0
-            - skew(&pv) * (2.0 * w);
-        let jp = Matrix3::identity() + uh * (2.0 * w) + uh * uh * 2.0;
-        let mut j = SMatrix::<f64, 3, 7>::zeros();
-        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&ju);
-        j.fixed_view_mut::<3, 1>(0, 3)
-            .copy_from(&(u.cross(&pv) * 2.0));
-        j.fixed_view_mut::<3, 3>(0, 4).copy_from(&jp);
+        let [x, y, z, w] = reals(c);
+        let [a, b, cz] = reals([&p.x, &p.y, &p.z]);
+        let (x2, y2, z2) = (x + x, y + y, z + z);
+        let (w2, d2) = (w + w, 2.0 * (x * a + y * b + z * cz));
+        // ∂p: the rotation matrix, row by row.
+        let r = [
+            [1.0 - y2 * y - z2 * z, x2 * y - w2 * z, x2 * z + w2 * y],
+            [x2 * y + w2 * z, 1.0 - x2 * x - z2 * z, y2 * z - w2 * x],
+            [x2 * z - w2 * y, y2 * z + w2 * x, 1.0 - x2 * x - y2 * y],
+        ];
+        let value = r.map(|row| row[0] * a + row[1] * b + row[2] * cz);
+        let (u, pv) = ([x, y, z], [a, b, cz]);
+        // ∂w: 2 u×p.
+        let jw = [
+            2.0 * (y * cz - z * b),
+            2.0 * (z * a - x * cz),
+            2.0 * (x * b - y * a),
+        ];
+        // (p^)ᵣₛ, for the −2w p^ term of ∂u.
+        let ph = [[0.0, -cz, b], [cz, 0.0, -a], [-b, a, 0.0]];
+        let j = SMatrix::<f64, 3, 7>::from_fn(|row, col| match col {
+            0..3 => {
+                let diagonal = if row == col { d2 } else { 0.0 };
+                diagonal + 2.0 * (u[row] * pv[col] - 2.0 * pv[row] * u[col]) - w2 * ph[row][col]
+            }
+            3 => jw[row],
+            _ => r[row][col - 4],
+        });
         let x = [c[0], c[1], c[2], c[3], &p.x, &p.y, &p.z];
-        Vector3::from(T::push_forward(x, value.into(), &j))
+        Vector3::from(T::push_forward(x, value, &j))
     }
 }
 

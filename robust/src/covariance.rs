@@ -147,17 +147,19 @@ impl<F: Factor> Wrapped<F> {
         self.keys[self.keys.len() - 1]
     }
 
-    /// The covariance variable (the last of `vars`), checked to hold `len` numbers.
+    /// The covariance variable (the last of `vars`), checked to hold `len` numbers; `name`
+    /// gives the factor's name for the error (formatted only then: this runs in every
+    /// evaluation).
     fn variable<'a>(
         &self,
         vars: &[&'a dyn Variable],
         len: usize,
-        name: String,
+        name: impl FnOnce() -> String,
     ) -> Result<&'a DVector<f64>, Error> {
         let v = downcast::<DVector<f64>>(self.covariance_key(), vars[vars.len() - 1])?;
         if v.len() != len {
             return Err(Error::FactorDimension {
-                factor: name,
+                factor: name(),
                 keys: self.keys.clone(),
                 expected: len,
                 found: v.len(),
@@ -218,7 +220,7 @@ impl<F: Factor> Factor for Dce<F> {
         let n = vars.len() - 1;
         let w = &self.0;
         let m = w.inner.residual_dim();
-        let v = w.variable(vars, m, self.name())?;
+        let v = w.variable(vars, m, || self.name())?;
         let (data, regulariser) = residual.split_at_mut(m);
         let scales: Vec<f64> = v.iter().map(|v| (-0.5 * v * v).exp()).collect();
         match jacobian {
@@ -254,7 +256,7 @@ impl<F: Factor> Factor for Dce<F> {
     fn residual_scale(&self, vars: &[&dyn Variable]) -> Result<Option<f64>, Error> {
         let v = self
             .0
-            .variable(vars, self.0.inner.residual_dim(), self.name())?;
+            .variable(vars, self.0.inner.residual_dim(), || self.name())?;
         Ok(Some(scale(v.as_slice())))
     }
 }
@@ -333,7 +335,7 @@ impl<F: Factor> Factor for FullDce<F> {
         let n = vars.len() - 1;
         let w = &self.0;
         let m = w.inner.residual_dim();
-        let p = w.variable(vars, m * (m + 1) / 2, self.name())?;
+        let p = w.variable(vars, m * (m + 1) / 2, || self.name())?;
         let k = full_factor(p.as_slice(), m);
         let solve = |b: &mut [f64]| {
             // Forward substitution K y = b in place (K has a positive diagonal).
@@ -388,7 +390,7 @@ impl<F: Factor> Factor for FullDce<F> {
     /// [`scale`] of its diagonal's vᵢ (ln det C̃ = Σ vᵢ², see the type's docs).
     fn residual_scale(&self, vars: &[&dyn Variable]) -> Result<Option<f64>, Error> {
         let m = self.0.inner.residual_dim();
-        let p = self.0.variable(vars, m * (m + 1) / 2, self.name())?;
+        let p = self.0.variable(vars, m * (m + 1) / 2, || self.name())?;
         Ok(Some(scale(&p.as_slice()[..m])))
     }
 }
