@@ -24,13 +24,15 @@
 //!   numbers, which a branch-free jet of the same width would share.
 //! - **The lanes of the first-order rules run in the machine's widest vectors.**
 //!   `Real::push_forward` on `DualVec` is dispatched by `pulp` to code compiled for AVX2 and
-//!   FMA when the processor has them (x86-64's baseline is SSE2), and returns constants at once
-//!   when no input carries a derivative. Callgrind instructions per evaluation, autodiff
-//!   before → after (analytic unchanged): SE(3) between in the g2o chart 7554 → 5715 (analytic
-//!   2101), gyroscope factor 9517 → 7530 (1819); `cargo bench` on the SE(3) Lie-chart
-//!   between 2528 → 869 ns. Output-major loops, a branch-free loop over zero-substituted
-//!   inputs, writing the derivative straight into the Jacobian slices and a second pass per
-//!   variable with narrower duals all cost more (8593–11325 instructions on the gyroscope).
+//!   FMA when the processor has them (x86-64's baseline is SSE2), builds the dual outputs in
+//!   that code, and returns constants at once when no input carries a derivative; the
+//!   rotation's rule writes its 3 × 7 Jacobian out entry by entry. Callgrind instructions per
+//!   evaluation, autodiff before → after (analytic unchanged): SE(3) between in the g2o chart
+//!   7554 → 5535 (analytic 2101), the gyroscope factor 9517 → 7410 (1819). Output-major
+//!   loops, a branch-free loop over zero-substituted inputs, writing the derivative straight
+//!   into the Jacobian slices, a second pass per variable with narrower duals (8593–11325
+//!   instructions on the gyroscope) and a first-order rule for the SO(2) product (SE(2)
+//!   between, g2o chart, 1609 → 1744) all cost more.
 //! - **No per-variable lanes.** [`Factor::evaluate`] is not told which variables the problem
 //!   holds constant, so every variable gets its lanes.
 
