@@ -96,8 +96,10 @@ impl<const N: usize> Real for DualVec<f64, Const<N>> {
 /// The derivative lanes of [`Real::push_forward`] on `DualVec`s, Σᵢ J[o, i] ∂xᵢ for every
 /// output o, as an operation for [`pulp::Arch::dispatch`]: compiled for the widest vectors
 /// the machine has (AVX2 and FMA where present, chosen at run time; x86-64's baseline is
-/// SSE2), each lane update of an N-wide derivative takes N / 4 fused multiply-adds instead of
-/// N / 2 multiplications and as many additions.
+/// SSE2), so that a lane update of an N-wide derivative can take N / 4 fused multiply-adds
+/// instead of N / 2 multiplications and as many additions. The outputs are built here, so
+/// that they leave the dispatched code in one copy. Measured in `core/src/autodiff.rs`'s
+/// module docs.
 struct Lanes<'a, const I: usize, const O: usize, const N: usize> {
     eps: [Option<&'a SMatrix<f64, N, 1>>; I],
     value: [f64; O],

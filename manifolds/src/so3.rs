@@ -207,9 +207,10 @@ impl<T: Real> So3<T> {
     /// R(q) p over first-order duals, R(q) p = p + 2w u×p + 2u×(u×p) for q = (u, w) (the
     /// formula nalgebra evaluates), whose Jacobians are
     /// ∂/∂u = −2w p^ + 2((u·p) I + u pᵀ − 2 p uᵀ), ∂/∂w = 2 u×p and
-    /// ∂/∂p = I + 2w u^ + 2u^² = I + 2w u^ + 2(u uᵀ − |u|² I), the rotation matrix. The
-    /// entries are written out: built from nalgebra products (the skew matrices, u^², the
-    /// outer products) the Jacobian took more instructions than its push-forward.
+    /// ∂/∂p = I + 2w u^ + 2u^² = I + 2w u^ + 2(u uᵀ − |u|² I), the rotation matrix (so the
+    /// value is that matrix times p). The entries are written out: from nalgebra's products
+    /// of skew matrices and outer products the SE(3) between factor (g2o chart) took 81 more
+    /// instructions per evaluation.
     #[inline(never)]
     fn rotate_first_order(&self, p: &Vector3<T>) -> Vector3<T> {
         let c = self.coords();
