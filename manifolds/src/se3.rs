@@ -137,7 +137,7 @@ impl<T: Real> Manifold for Se3<T> {
         }
     }
     /// x ⊕ (ρ, φ) = (R Exp(φ), t + R J_l(φ) ρ) and J_l(0) = I: the translation moves by R ρ,
-    /// the quaternion as on SO(3) ([`So3::lift_quaternion`]).
+    /// the quaternion as on SO(3) (`So3::lift_quaternion`, private).
     #[inline]
     fn lift_linearised<U: Real>(&self, mut lift: impl FnMut(T, &[T]) -> U) -> Se3<U> {
         let r = self.rotation.matrix();
