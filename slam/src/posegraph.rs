@@ -206,30 +206,42 @@ pub fn edge_chi2(
     vertices: &BTreeMap<u64, Vertex>,
     convention: ErrorConvention,
 ) -> Result<Vec<(f64, usize)>, SlamError> {
-    let variable = |id: u64| -> Option<&dyn sextant_core::Variable> {
-        Some(match vertices.get(&id)? {
-            Vertex::Se2(x) => x,
-            Vertex::Se3(x) => x,
-            Vertex::Point2(x) => x,
-            Vertex::Point3(x) => x,
-        })
-    };
     let mut r = Vec::new();
     graph
         .edges
         .iter()
-        .map(|edge| {
-            let (Some(a), Some(b)) = (variable(edge.from), variable(edge.to)) else {
-                return Ok((0.0, 0));
-            };
-            let factor = edge_factor(edge, convention);
-            r.clear();
-            r.resize(factor.residual_dim(), 0.0);
-            factor.evaluate(&[a, b], &mut r, None)?;
-            edge_noise(edge, "")?.whiten(&mut r);
-            Ok((r.iter().map(|v| v * v).sum::<f64>(), r.len()))
-        })
+        .map(
+            |edge| match (vertices.get(&edge.from), vertices.get(&edge.to)) {
+                (Some(a), Some(b)) => edge_chi2_at(edge, a, b, convention, &mut r),
+                _ => Ok((0.0, 0)),
+            },
+        )
         .collect()
+}
+
+/// The χ² = eᵀΩe of `edge` with its ends at `from` and `to`, in `convention`, and its
+/// residual dimension; `r` is scratch space.
+pub(crate) fn edge_chi2_at(
+    edge: &Edge,
+    from: &Vertex,
+    to: &Vertex,
+    convention: ErrorConvention,
+    r: &mut Vec<f64>,
+) -> Result<(f64, usize), SlamError> {
+    fn variable(v: &Vertex) -> &dyn sextant_core::Variable {
+        match v {
+            Vertex::Se2(x) => x,
+            Vertex::Se3(x) => x,
+            Vertex::Point2(x) => x,
+            Vertex::Point3(x) => x,
+        }
+    }
+    let factor = edge_factor(edge, convention);
+    r.clear();
+    r.resize(factor.residual_dim(), 0.0);
+    factor.evaluate(&[variable(from), variable(to)], r, None)?;
+    edge_noise(edge, "")?.whiten(r);
+    Ok((r.iter().map(|v| v * v).sum::<f64>(), r.len()))
 }
 
 /// χ² = Σ eᵀΩe of `graph` at `vertices` in `convention` and the number of residual rows,

@@ -18,6 +18,7 @@ use sextant_robust::{
 
 pub use sextant_robust::{ROBUST_SYNTAX, RobustMethod};
 
+mod drift;
 mod tree;
 
 use tree::TreeBound;
@@ -238,16 +239,17 @@ pub const STUCK_SHARE: f64 = 0.5;
 
 /// Above this share of its robust edges rejected (and up to [`STUCK_SHARE`]), DCS (and
 /// `auto`) from the given start is compared with DCS from the solution of switchable
-/// constraints: from an edges-only start a drifted stretch can keep its true loop closures
-/// out while the rest of the graph converges, DCS's scales being set by the start's χ² at
-/// once, whereas the switches start at 1, so that the first iterations of switchable
-/// constraints are nearly least squares and move the stretch towards its closures. On
-/// edges-only M3500 with 500 random outliers (bench seeds 7 and 9) DCS rejected 23 and 25 %
-/// of its robust edges (20 % are outliers) and ended 3.7 and 14 m off; from the solution of
-/// switchable constraints it reached the optimum (1.5 mm). DCS with Φ = 100 as the first
-/// stage did too, but took 83 iterations (4 s); capped at 10 or 20 it left the second run
-/// 10–13 m off. The share is no sign of a drift by itself (every run with 500 outliers on
-/// M3500 passes it), so the runs above it pay the second solve.
+/// constraints, when at least three of the rejected closures agree with each other as the
+/// true closures of a drifted stretch do (pairwise consistent cycles, see [`solve`]):
+/// from an edges-only start a drifted stretch can keep its true loop closures out while the
+/// rest of the graph converges, DCS's scales being set by the start's χ² at once, whereas
+/// the switches start at 1, so that the first iterations of switchable constraints are
+/// nearly least squares and move the stretch towards its closures. On edges-only M3500 with
+/// 500 random outliers (bench seeds 7 and 9) DCS rejected 23 and 25 % of its robust edges
+/// (20 % are outliers) and ended 3.7 and 14 m off; from the solution of switchable
+/// constraints it reached the optimum (1.5 mm). DCS with Φ = 100 as the first stage did too,
+/// but took 83 iterations (4 s); capped at 10 or 20 it left the second run 10–13 m off. The
+/// share alone is no sign of a drift (every run with 500 outliers on M3500 passes it).
 pub const WIDE_SHARE: f64 = 0.1;
 
 /// The iterations of switchable constraints that give DCS its second start ([`WIDE_SHARE`]):
@@ -320,7 +322,13 @@ pub struct Solved {
 /// least squares, and `method` is solved again from that solution, its auxiliary variables
 /// (switches, covariances) at their usual initial values. When it rejects more than
 /// [`WIDE_SHARE`] but not more than [`STUCK_SHARE`], part of the graph may have converged and
-/// a drifted stretch not, and DCS and `auto` take the cheaper second start of switchable
+/// a drifted stretch not. That is told from a solution that rejected only outliers by the
+/// rejected loop closures themselves: two closures whose ends are within ten poses of each
+/// other on both sides are consistent when the cycle through them and the solution's
+/// relative poses of their nearby ends closes within twice the χ² 0.99 quantile (pairwise
+/// consistency, Mangelson et al. 2018, ICRA), and the true closures of a stretch that
+/// drifted as a whole are, while outliers drawn independently are not. When at least three
+/// form one consistent set, DCS and `auto` take the cheaper second start of switchable
 /// constraints' solution. The run with the lower truncated least-squares cost
 /// ([`consensus`]) wins.
 /// Methods that do not depend on the start (least squares, GNC) are solved once.
@@ -757,6 +765,35 @@ fn posterior_variance_factor(
     Ok((sum / (rows - free) as f64).clamp(MIN_VARIANCE_FACTOR, 1.0))
 }
 
+/// Whether the loop closures `solved` rejects include at least [`DRIFTED_SET`] that agree
+/// with each other ([`drift::largest_consistent_set`]), as the true closures of a stretch
+/// that drifted away do and outliers drawn independently do not.
+fn drifted(
+    graph: &PoseGraph,
+    solved: &RobustProblem,
+    initial: &BTreeMap<u64, Vertex>,
+    convention: ErrorConvention,
+) -> Result<bool, SlamError> {
+    let vertices = crate::posegraph::solution(&solved.built.problem, initial)?;
+    let scale = test_scale(method_scale(graph, solved, initial)?);
+    let rejected = solved.rejected()?;
+    let largest = drift::largest_consistent_set(graph, &vertices, &rejected, convention, scale)?;
+    log::info!(
+        "drift test: the largest consistent set of the {} rejected closures has {largest}",
+        rejected.len()
+    );
+    Ok(largest >= DRIFTED_SET)
+}
+
+/// How many rejected loop closures must agree ([`drifted`]) for DCS to be solved again from
+/// switchable constraints' solution. On edges-only M3500 with 500 random outliers, bench seeds
+/// 7 and 9 (where the second start is needed), the largest set had 17 members each; with
+/// 1000 random outliers from the file's vertices (`corrupt --seed 1`), where DCS rejects
+/// exactly the outliers, 1 (independent outliers agree by chance, in pairs at most).
+/// Groups of outliers sharing one measurement agree with each other and pay the second
+/// start, as every run above [`WIDE_SHARE`] did before the test.
+const DRIFTED_SET: usize = 3;
+
 /// [`solve`] without the refit: `method` from the start, and again from a switchable
 /// constraints' or a GNC solution when the first run rejects more than [`WIDE_SHARE`] or
 /// [`STUCK_SHARE`] of its robust edges.
@@ -777,7 +814,10 @@ fn solve_from_start(
         None
     } else if rejected > STUCK_SHARE * robust {
         Some((RobustMethod::GncTls(None), "graduated non-convexity", None))
-    } else if rejected > WIDE_SHARE * robust && matches!(method, RobustMethod::Dcs(_)) {
+    } else if rejected > WIDE_SHARE * robust
+        && matches!(method, RobustMethod::Dcs(_))
+        && drifted(graph, &first, initial, convention)?
+    {
         let cap = Some(SWITCHED_START_ITERATIONS);
         Some((RobustMethod::Switchable(1.0), "switchable constraints", cap))
     } else {
@@ -800,12 +840,16 @@ fn solve_from_start(
     let start = crate::posegraph::solution(&helped.built.problem, initial)?;
     let mut second = build(graph, &start, convention, path, method, selection)?;
     let again = second.optimize(|p| optimize(p, None))?;
-    let (problem, winner) =
-        if consensus(graph, &second, initial, 1.0)? < consensus(graph, &first, initial, 1.0)? {
-            (second, summaries.len() + again.len() - 1)
-        } else {
-            (first, 0)
-        };
+    let (c2, c1) = (
+        consensus(graph, &second, initial, 1.0)?,
+        consensus(graph, &first, initial, 1.0)?,
+    );
+    log::debug!("truncated least-squares cost: {c2:.6e} from the second start, {c1:.6e} first");
+    let (problem, winner) = if c2 < c1 {
+        (second, summaries.len() + again.len() - 1)
+    } else {
+        (first, 0)
+    };
     summaries.extend(again);
     Ok(Solved {
         problem,
@@ -834,7 +878,58 @@ pub fn precision_recall(rejected: &[usize], outliers: &[usize]) -> (f64, f64) {
 
 #[cfg(test)]
 mod tests {
+    use sextant_core::{LevenbergMarquardt, Optimizer, Options};
+
     use super::*;
+    use crate::corrupt::{CorruptOptions, OutlierMode, corrupt};
+    use crate::synthetic::{ManhattanOptions, manhattan};
+
+    /// Random outliers, many enough that DCS rejects more than [`WIDE_SHARE`] of its robust
+    /// edges at the right solution, do not pass for a drifted stretch: the second start is
+    /// not paid for them.
+    #[test]
+    fn random_outliers_are_not_taken_for_a_drift() {
+        let (mut graph, truth) = manhattan(&ManhattanOptions {
+            poses: 600,
+            ..ManhattanOptions::default()
+        });
+        // Stated as the published graphs state it, ten times below the noise's information,
+        // so that DCS keeps every true loop closure.
+        for e in &mut graph.edges {
+            e.information /= 10.0;
+        }
+        for (id, x) in truth.iter().enumerate() {
+            graph.vertices.insert(id as u64, Vertex::Se2(*x));
+        }
+        let spoiled = corrupt(
+            &graph,
+            &CorruptOptions {
+                outliers: 150,
+                mode: OutlierMode::Random,
+                seed: 3,
+                ..CorruptOptions::default()
+            },
+        )
+        .unwrap();
+        let start = spoiled.graph.vertices.clone();
+        let convention = ErrorConvention::G2o;
+        let method = RobustMethod::Dcs(1.0);
+        let mut dcs = build(
+            &spoiled.graph,
+            &start,
+            convention,
+            "",
+            method,
+            Selection::LoopClosures,
+        )
+        .unwrap();
+        dcs.optimize(|p| LevenbergMarquardt::new(Options::default()).optimize(p))
+            .unwrap();
+        let rejected = dcs.rejected().unwrap();
+        assert_eq!(rejected, spoiled.outliers, "DCS finds the outliers");
+        assert!(rejected.len() as f64 > WIDE_SHARE * dcs.robust.len() as f64);
+        assert!(!drifted(&spoiled.graph, &dcs, &start, convention).unwrap());
+    }
 
     #[test]
     fn precision_and_recall() {
