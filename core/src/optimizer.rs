@@ -602,7 +602,7 @@ fn refine(
     solver.solve_again(&mut z)?;
     let mut p = z.clone();
     let mut rz = dot(&r, &z);
-    for _ in 0..MAX_ITERATIONS {
+    for it in 0..MAX_ITERATIONS {
         apply(&p, &mut q);
         let pq = dot(&p, &q);
         if pq.is_nan() || pq <= 0.0 {
@@ -614,6 +614,7 @@ fn refine(
             *ri -= alpha * qi;
         }
         if dot(&r, &r).sqrt() <= stop {
+            log::trace!("refinement: {} iterations", it + 1);
             return Ok(true);
         }
         z.copy_from_slice(&r);
