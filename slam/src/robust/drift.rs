@@ -22,14 +22,16 @@ use crate::graph::{Measurement, PoseGraph, Vertex};
 use crate::posegraph::{ErrorConvention, edge_chi2_at};
 
 /// How far apart (in pose ids) the ends of two rejected closures may be to be compared: the
-/// relative pose of poses that near is what the odometry says, drifted or not.
-const WINDOW: u64 = 10;
+/// relative pose of poses that near is what the odometry says, drifted or not. Wide enough
+/// for routes whose closures are sparse (the simulated car route has one per 10 poses at
+/// most).
+const WINDOW: u64 = 25;
 
 /// The size of the largest set of `rejected` edges (indices into `graph.edges`) that are
-/// linked by pairwise consistent closures, at `vertices`. `scale` multiplies the χ²
+/// linked by pairwise consistent closures, at `vertices`. `scale` multiplies the χ² 0.99
 /// quantile the cycles are tested against (the variance factor's test scale): each cycle
-/// is judged as if its two closures and the steps between their ends had a closure's noise
-/// each.
+/// is judged as if its two closures and each odometry step between their nearby ends had a
+/// closure's noise, so that closures farther apart are allowed the drift between them.
 pub(super) fn largest_consistent_set(
     graph: &PoseGraph,
     vertices: &BTreeMap<u64, Vertex>,
@@ -77,7 +79,8 @@ pub(super) fn largest_consistent_set(
                 true => edge_chi2_at(edge, xa, &moved, convention, &mut r)?,
                 false => edge_chi2_at(edge, &moved, xa, convention, &mut r)?,
             };
-            let test = 2.0 * scale * chi2_quantile_99(dim.max(1));
+            let steps = (c - a + b.abs_diff(d)) as f64;
+            let test = (2.0 + steps) * scale * chi2_quantile_99(dim.max(1));
             log::trace!("closures {index} and {other}: cycle χ² {chi2:.3e}, test {test:.3e}");
             if chi2 <= test {
                 let (rk, rj) = (find(&mut parent, k), find(&mut parent, j));
@@ -190,7 +193,10 @@ mod tests {
                 .unwrap();
         assert_eq!(largest, 1, "independent outliers agree with none");
         // Closures whose ends are farther apart than the window are not compared.
-        let far = [0, 4];
+        graph
+            .edges
+            .push(closure(50, 190, truth[&50].inverse().compose(&truth[&190])));
+        let far = [0, 10];
         let largest =
             largest_consistent_set(&graph, &vertices, &far, ErrorConvention::G2o, 1.0).unwrap();
         assert_eq!(largest, 1);

@@ -323,11 +323,12 @@ pub struct Solved {
 /// (switches, covariances) at their usual initial values. When it rejects more than
 /// [`WIDE_SHARE`] but not more than [`STUCK_SHARE`], part of the graph may have converged and
 /// a drifted stretch not. That is told from a solution that rejected only outliers by the
-/// rejected loop closures themselves: two closures whose ends are within ten poses of each
+/// rejected loop closures themselves: two closures whose ends are within 25 poses of each
 /// other on both sides are consistent when the cycle through them and the solution's
-/// relative poses of their nearby ends closes within twice the χ² 0.99 quantile (pairwise
-/// consistency, Mangelson et al. 2018, ICRA), and the true closures of a stretch that
-/// drifted as a whole are, while outliers drawn independently are not. When at least three
+/// relative poses of their nearby ends closes within 2 + s times the χ² 0.99 quantile, s
+/// the odometry steps between their ends (pairwise consistency, Mangelson et al. 2018,
+/// ICRA), and the true closures of a stretch that drifted as a whole are, while outliers
+/// drawn independently are not. When at least three
 /// form one consistent set, DCS and `auto` take the cheaper second start of switchable
 /// constraints' solution. The run with the lower truncated least-squares cost
 /// ([`consensus`]) wins.
@@ -787,9 +788,9 @@ fn drifted(
 
 /// How many rejected loop closures must agree ([`drifted`]) for DCS to be solved again from
 /// switchable constraints' solution. On edges-only M3500 with 500 random outliers, bench seeds
-/// 7 and 9 (where the second start is needed), the largest set had 17 members each; with
+/// 7 and 9 (where the second start is needed), the largest set had 24 members each; with
 /// 1000 random outliers from the file's vertices (`corrupt --seed 1`), where DCS rejects
-/// exactly the outliers, 1 (independent outliers agree by chance, in pairs at most).
+/// exactly the outliers, 2 (independent outliers agree by chance, in pairs at most).
 /// Groups of outliers sharing one measurement agree with each other and pay the second
 /// start, as every run above [`WIDE_SHARE`] did before the test.
 const DRIFTED_SET: usize = 3;
