@@ -63,7 +63,7 @@ pub(super) fn largest_consistent_set(
             continue;
         };
         for (j, &(c, d, other, z)) in closures.iter().enumerate().skip(k + 1) {
-            if c > a + WINDOW {
+            if c > a.saturating_add(WINDOW) {
                 break;
             }
             if b.abs_diff(d) > WINDOW || find(&mut parent, j) == find(&mut parent, k) {
