@@ -544,7 +544,9 @@ impl Structure {
     /// block is below √ε of the geometric mean of the two traces. A weak variable becomes
     /// strong again above 10ε, so that a share near ε does not analyse H anew every iteration.
     /// The left-out blocks are kept beside H (`weak`) for the step's refinement and the
-    /// quadratic model, so the step solves the full system.
+    /// quadratic model, so the step solves the full system. A change of fewer than 5 % of the
+    /// weak variables is left to the refinement unless `eager` (the optimiser's last
+    /// refinement was slow).
     ///
     /// This is where a robust solve's fill goes: a rejected loop closure (a switch near 0, a
     /// DCS scale or M-estimator weight near 0) couples poses far apart, and its block of H,
@@ -554,7 +556,7 @@ impl Structure {
     /// # Errors
     /// [`Error::InvalidOption`] when the new structure's indices overflow (as for
     /// [`new`](Self::new)).
-    pub fn prune(&mut self, weak: f64) -> Result<bool, Error> {
+    pub fn prune(&mut self, weak: f64, eager: bool) -> Result<bool, Error> {
         if weak <= 0.0 || self.jacobian.is_some() || self.split_blocks.contains(&true) {
             // Everything back in H, if anything was left out.
             if !self.weak_slots.contains(&true) {
@@ -598,9 +600,9 @@ impl Structure {
                 *flag = now;
             }
         }
-        // A new analysis for a change of at least 5 % of the weak variables: below that, the
-        // refinement absorbs the difference.
-        if changed == 0 || changed * 20 < before {
+        // A new analysis for a change of at least 5 % of the weak variables (for any change
+        // when `eager`): below that, the refinement absorbs the difference.
+        if changed == 0 || (!eager && changed * 20 < before) {
             return Ok(false);
         }
         // When a third of the factors that couple variables are weak somewhere, as at a

@@ -235,11 +235,18 @@ struct Run<'a> {
     current: Evaluation,
     lin_seconds: f64,
     /// Linearisations so far, the first one whose weak blocks may be left out of H, the
-    /// length of the last pause of pruning, and the factor's size for the full H.
+    /// length of the last pause of pruning, whether the solver is yet to analyse H's pattern
+    /// (until the first pruning), and the factor's size for the full H.
     linearizations: usize,
     prune_after: usize,
     pause: usize,
+    unanalysed: bool,
     full_len: Option<usize>,
+    /// Whether `full_len` is the solver's count without analysis
+    /// ([`LinearSolver::factor_len_of`]) rather than the analysed factor's.
+    estimated_full: bool,
+    /// Whether the last step's refinement took more than [`Run::SLOW_REFINEMENT`] iterations.
+    slow_refinement: bool,
 }
 
 impl<'a> Run<'a> {
@@ -249,6 +256,7 @@ impl<'a> Run<'a> {
             log::warn!("{w}");
         }
         let with_jac = core.solver.needs_jacobian();
+        let mut full_len = None;
         let structure = match core.cache.take() {
             Some((uid, rev, s))
                 if uid == problem.uid
@@ -259,7 +267,21 @@ impl<'a> Run<'a> {
             }
             _ => {
                 let s = Structure::for_solver(problem, with_jac, Some(&*core.solver))?;
-                core.solver.analyze(&s.h, s.jacobian.as_ref())?;
+                // When the first linearisation may leave weak blocks out of H (a robust kernel
+                // scales far-off factors down) and the solver can count the full factor
+                // without analysing it, only the pattern kept is analysed ([`Run::prune`]):
+                // with far-off loop closures under a kernel the full factor is the costly one
+                // (M3500 with 1000 random outliers: 3.6 million values, against 0.15 million
+                // pruned). Without a kernel the count would be spent for nothing (car route:
+                // 3 % more instructions).
+                let kernels = problem.factors.iter().flatten().any(|e| e.kernel.is_some());
+                full_len =
+                    (kernels && core.solver.solves_again() && core.options.weak_coupling > 0.0)
+                        .then(|| core.solver.factor_len_of(&s.h))
+                        .flatten();
+                if full_len.is_none() {
+                    core.solver.analyze(&s.h, s.jacobian.as_ref())?;
+                }
                 s
             }
         };
@@ -300,7 +322,10 @@ impl<'a> Run<'a> {
             linearizations: 0,
             prune_after: 0,
             pause: 0,
-            full_len: None,
+            unanalysed: full_len.is_some(),
+            estimated_full: full_len.is_some(),
+            full_len,
+            slow_refinement: false,
         };
         run.current = run.linearize()?;
         run.initial = run.current;
@@ -343,7 +368,9 @@ impl<'a> Run<'a> {
         if !self.structure.has_weak() {
             self.full_len = self.full_len.or_else(|| self.solver.factor_len());
         }
-        if self.structure.prune(weak)? {
+        let unanalysed = core::mem::take(&mut self.unanalysed);
+        let eager = core::mem::take(&mut self.slow_refinement);
+        if self.structure.prune(weak, eager)? || unanalysed {
             let s = &self.structure;
             self.solver.analyze(&s.h, s.jacobian.as_ref())?;
             let (len, full) = (self.solver.factor_len(), self.full_len);
@@ -352,12 +379,28 @@ impl<'a> Run<'a> {
                 s.weak_blocks_len(),
                 s.h.values.len(),
             );
-            if let (Some(len), Some(full)) = (len, full)
-                && s.has_weak()
+            if !s.has_weak() {
+                self.full_len = len.or(full);
+                self.estimated_full = false;
+            } else if let (Some(len), Some(full)) = (len, full)
                 && 3 * len > 2 * full
             {
-                self.pause();
                 self.restore()?;
+                if core::mem::take(&mut self.estimated_full) {
+                    // The count by blocks leaves out the padding of faer's supernodes
+                    // (edges-only Parking Garage with 500 outliers: 2.39 against 3.46 million
+                    // values): the full pattern, analysed now, judges.
+                    self.full_len = self.solver.factor_len();
+                    if self.full_len.is_some_and(|exact| 3 * len <= 2 * exact)
+                        && self.structure.prune(weak, true)?
+                    {
+                        let s = &self.structure;
+                        self.solver.analyze(&s.h, s.jacobian.as_ref())?;
+                        self.lin_seconds += t.elapsed().as_secs_f64();
+                        return Ok(());
+                    }
+                }
+                self.pause();
             }
         }
         self.lin_seconds += t.elapsed().as_secs_f64();
@@ -395,18 +438,30 @@ impl<'a> Run<'a> {
         let (s, solver) = (&self.structure, &mut *self.solver);
         // Inside the pool, so a solver that runs on rayon (faer with `Par::Rayon`) uses the
         // optimiser's threads.
-        Self::in_pool(&self.pool, || {
+        let refined = Self::in_pool(&self.pool, || {
             solver.solve(&s.h, s.jacobian.as_ref(), damping, &rhs, &mut x)?;
-            let full = !s.has_weak() || refine(s, &mut *solver, damping, &rhs, &mut x)?;
-            Ok((x, full))
-        })
+            match s.has_weak() {
+                true => refine(s, &mut *solver, damping, &rhs, &mut x),
+                false => Ok(Some(0)),
+            }
+        })?;
+        self.slow_refinement = refined.is_some_and(|it| it > Self::SLOW_REFINEMENT);
+        Ok((x, refined.is_some()))
     }
+
+    /// Refinement iterations above which the next linearisation's weak blocks are left out
+    /// anew for any change ([`Structure::prune`]'s `eager`): the left-out set has grown
+    /// stale, and each iteration costs about a factorisation's solve and a product with H
+    /// (two milliseconds on M3500), a new analysis a few. Switchable constraints on M3500
+    /// with 1000 random outliers kept the set of their tenth iteration while their last five
+    /// steps took 41–48 iterations each.
+    const SLOW_REFINEMENT: usize = 20;
 
     /// Puts every left-out block back into H's pattern and analyses it.
     fn restore(&mut self) -> Result<(), LinearSolverError> {
         let changed = self
             .structure
-            .prune(0.0)
+            .prune(0.0, false)
             .map_err(|e| LinearSolverError::Invalid(e.to_string()))?;
         if changed {
             let s = &self.structure;
@@ -572,14 +627,15 @@ impl<'a> Run<'a> {
 /// Systems", alg. 9.1). The preconditioned matrix is I plus the left-out couplings relative
 /// to H̃, so a few iterations reach the full step; each costs two triangular solves and a
 /// product with H, against the factorisation that the left-out fill would have cost. Every
-/// iterate lowers the error in H's energy norm, so stopping early still improves x.
+/// iterate lowers the error in H's energy norm, so stopping early still improves x. Returns
+/// the iterations taken, `None` when it did not converge.
 fn refine(
     s: &Structure,
     solver: &mut dyn LinearSolver,
     damping: &[f64],
     b: &[f64],
     x: &mut [f64],
-) -> Result<bool, LinearSolverError> {
+) -> Result<Option<usize>, LinearSolverError> {
     /// Relative residual ‖b − A x‖ / ‖b‖ to stop at, and the iteration limit.
     const TOLERANCE: f64 = 1e-8;
     const MAX_ITERATIONS: usize = 50;
@@ -596,7 +652,7 @@ fn refine(
     let mut r: Vec<f64> = b.iter().zip(&q).map(|(b, q)| b - q).collect();
     let stop = TOLERANCE * dot(b, b).sqrt();
     if dot(&r, &r).sqrt() <= stop {
-        return Ok(true);
+        return Ok(Some(0));
     }
     let mut z = r.clone();
     solver.solve_again(&mut z)?;
@@ -606,7 +662,7 @@ fn refine(
         apply(&p, &mut q);
         let pq = dot(&p, &q);
         if pq.is_nan() || pq <= 0.0 {
-            return Ok(false);
+            return Ok(None);
         }
         let alpha = rz / pq;
         for ((xi, ri), (pi, qi)) in x.iter_mut().zip(r.iter_mut()).zip(p.iter().zip(&q)) {
@@ -615,7 +671,7 @@ fn refine(
         }
         if dot(&r, &r).sqrt() <= stop {
             log::trace!("refinement: {} iterations", it + 1);
-            return Ok(true);
+            return Ok(Some(it + 1));
         }
         z.copy_from_slice(&r);
         solver.solve_again(&mut z)?;
@@ -626,7 +682,7 @@ fn refine(
             *pi = zi + beta * *pi;
         }
     }
-    Ok(false)
+    Ok(None)
 }
 
 /// An optimiser: anything that minimises a [`Problem`] in place and reports how it went.
@@ -1289,7 +1345,10 @@ mod tests {
     use nalgebra::{SVector, Vector2};
     use sextant_manifolds::{Real, lit};
 
+    use std::sync::Arc;
+
     use super::*;
+    use crate::linear::SparseSystem;
     use crate::symbols::X;
     use crate::{AutoDiff, NoiseModel, Residual};
 
@@ -1350,7 +1409,7 @@ mod tests {
         let mut s = Structure::new(p, false).unwrap();
         s.linearize(p, RobustMode::Triggs).unwrap();
         let entries = s.h.values.len();
-        assert!(s.prune(weak).unwrap() == (weak > 0.0));
+        assert!(s.prune(weak, false).unwrap() == (weak > 0.0));
         let mut solver = SparseCholesky::default();
         solver.analyze(&s.h, None).unwrap();
         let rhs: Vec<f64> = s.gradient.iter().map(|v| -v).collect();
@@ -1358,7 +1417,11 @@ mod tests {
         let zero = vec![0.0; rhs.len()];
         solver.solve(&s.h, None, &zero, &rhs, &mut x).unwrap();
         if refined && s.has_weak() {
-            assert!(refine(&s, &mut solver, &zero, &rhs, &mut x).unwrap());
+            assert!(
+                refine(&s, &mut solver, &zero, &rhs, &mut x)
+                    .unwrap()
+                    .is_some()
+            );
         }
         (x, entries - s.h.values.len(), s.weak_blocks_len())
     }
@@ -1374,7 +1437,7 @@ mod tests {
         full.linearize(&p, RobustMode::Triggs).unwrap();
         let mut pruned = Structure::new(&p, false).unwrap();
         pruned.linearize(&p, RobustMode::Triggs).unwrap();
-        assert!(pruned.prune(1e-5).unwrap());
+        assert!(pruned.prune(1e-5, false).unwrap());
         assert_eq!(pruned.weak_blocks_len(), 20);
         assert!(pruned.h.values.len() < full.h.values.len());
         assert_eq!(pruned.gradient, full.gradient);
@@ -1388,7 +1451,7 @@ mod tests {
         let (qa, qb) = (full.quadratic_form(&v), pruned.quadratic_form(&v));
         assert!((qa - qb).abs() < 1e-12 * qa.abs(), "{qa} {qb}");
         // Strong again: everything back in H's pattern.
-        assert!(pruned.prune(0.0).unwrap());
+        assert!(pruned.prune(0.0, false).unwrap());
         assert_eq!(pruned.h.values.len(), full.h.values.len());
         assert!(!pruned.has_weak());
     }
@@ -1437,5 +1500,95 @@ mod tests {
             }
             assert!((end[0] - end[1]).abs() < 1e-9, "{end:?}");
         }
+    }
+
+    /// ρ(s) = w s: a constant weight, as the refit gives the edges it leaves out.
+    #[derive(Debug)]
+    struct Weight(f64);
+    impl crate::RobustKernel for Weight {
+        fn evaluate(&self, s: f64) -> [f64; 3] {
+            [self.0 * s, self.0, 0.0]
+        }
+    }
+
+    /// A sparse Cholesky that records the largest factor it analysed, and counts the full
+    /// factor without analysing it only when `count`.
+    struct Recording {
+        inner: SparseCholesky,
+        count: bool,
+        largest: Arc<std::sync::atomic::AtomicUsize>,
+    }
+
+    impl LinearSolver for Recording {
+        fn name(&self) -> &'static str {
+            "recording"
+        }
+        fn analyze(
+            &mut self,
+            h: &SparseSystem,
+            j: Option<&crate::linear::JacobianSystem>,
+        ) -> Result<(), LinearSolverError> {
+            self.inner.analyze(h, j)?;
+            let len = self.inner.factor_len().unwrap_or(0);
+            self.largest
+                .fetch_max(len, std::sync::atomic::Ordering::Relaxed);
+            Ok(())
+        }
+        fn factor_len(&self) -> Option<usize> {
+            self.inner.factor_len()
+        }
+        fn factor_len_of(&self, h: &SparseSystem) -> Option<usize> {
+            self.count.then(|| self.inner.factor_len_of(h)).flatten()
+        }
+        fn solves_again(&self) -> bool {
+            true
+        }
+        fn solve_again(&mut self, rhs: &mut [f64]) -> Result<(), LinearSolverError> {
+            self.inner.solve_again(rhs)
+        }
+        fn solve(
+            &mut self,
+            h: &SparseSystem,
+            j: Option<&crate::linear::JacobianSystem>,
+            damping: &[f64],
+            rhs: &[f64],
+            x: &mut [f64],
+        ) -> Result<(), LinearSolverError> {
+            self.inner.solve(h, j, damping, rhs, x)
+        }
+    }
+
+    #[test]
+    fn the_full_pattern_of_a_robust_problem_is_not_analysed_when_its_weak_blocks_go() {
+        let (mut end, mut largest) = (Vec::new(), Vec::new());
+        for count in [false, true] {
+            // Outliers between poses far apart, scaled to nothing: their fill is the costly
+            // part of the full factor.
+            let mut p = chain(200, 0);
+            let kernel: Arc<dyn crate::RobustKernel> = Arc::new(Weight(1e-9));
+            for k in 0..40u64 {
+                let (a, b) = ((k * 37) % 200, (k * 101 + 50) % 200);
+                let z = Step(Vector2::new(b as f64 - a as f64 + 5.0, 0.0));
+                let factor = Box::new(AutoDiff::new([X(a), X(b)], z));
+                p.add_entry(factor, NoiseModel::unit(2), Some(kernel.clone()))
+                    .unwrap();
+            }
+            let record = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+            let solver = Recording {
+                inner: SparseCholesky::default(),
+                count,
+                largest: Arc::clone(&record),
+            };
+            let s = LevenbergMarquardt::new(Options::default())
+                .with_linear_solver(Box::new(solver))
+                .optimize(&mut p)
+                .unwrap();
+            assert!(s.termination.converged(), "{s}");
+            end.push(p.values.get::<Vector2<f64>>(X(199)).unwrap().x);
+            largest.push(record.load(std::sync::atomic::Ordering::Relaxed));
+        }
+        assert!((end[0] - end[1]).abs() < 1e-9, "{end:?}");
+        // Counted, the closures' fill is never analysed.
+        assert!(3 * largest[1] < 2 * largest[0], "{largest:?}");
     }
 }

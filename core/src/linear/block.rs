@@ -52,39 +52,27 @@ pub(super) struct BlockFactor {
     factored: bool,
 }
 
-impl BlockFactor {
-    /// Analyses H's pattern for the block permutation `perm` (`perm[new] = old block`).
-    /// The blocks must tile H (as `SymbolicFactor` checks before choosing this factor).
-    pub(super) fn analyze(h: &SparseSystem, perm: &[usize]) -> Result<Self, LinearSolverError> {
+/// The symbolic structure of the block factor of P H Pᵀ, P permuting whole blocks.
+pub(super) struct Panels {
+    /// The elimination position of each scalar column's block.
+    block_of: Vec<usize>,
+    /// The blocks in elimination order: their dimensions and first original columns.
+    dims: Vec<usize>,
+    starts: Vec<usize>,
+    /// The block rows below the diagonal of each panel, increasing: panel j's are
+    /// `rows[row_ptr[j]..row_ptr[j + 1]]`.
+    row_ptr: Vec<usize>,
+    rows: Vec<usize>,
+}
+
+impl Panels {
+    /// The panels of H's pattern for the block permutation `perm` (`perm[new] = old block`),
+    /// the blocks tiling H.
+    pub(super) fn new(h: &SparseSystem, perm: &[usize]) -> Result<Self, LinearSolverError> {
+        let (block_of, dims) = permuted_blocks(h, perm)?;
+        let nb = dims.len();
         let offs = &h.block_offsets;
-        let nb = perm.len();
-        if offs.len() != nb + 1 {
-            return Err(LinearSolverError::Invalid(format!(
-                "the block permutation has {nb} entries for {} blocks",
-                offs.len().saturating_sub(1)
-            )));
-        }
-        let mut inv = vec![NONE; nb];
-        for (new, &old) in perm.iter().enumerate() {
-            if old >= nb || inv[old] != NONE {
-                return Err(LinearSolverError::Invalid(format!(
-                    "the block permutation is not one of 0..{nb}"
-                )));
-            }
-            inv[old] = new;
-        }
-        let mut block_of = vec![0usize; h.n];
-        for (b, w) in offs.windows(2).enumerate() {
-            block_of[w[0]..w[1]].fill(inv[b]);
-        }
-        let dims: Vec<usize> = perm.iter().map(|&b| offs[b + 1] - offs[b]).collect();
-        let starts: Vec<usize> = perm.iter().map(|&b| offs[b]).collect();
-        let permuted: Vec<usize> = std::iter::once(0)
-            .chain(dims.iter().scan(0, |end, &d| {
-                *end += d;
-                Some(*end)
-            }))
-            .collect();
+        let starts = perm.iter().map(|&b| offs[b]).collect();
 
         // H's block pattern below the diagonal, by column of the permuted matrix.
         let mut below: Vec<Vec<usize>> = vec![Vec::new(); nb];
@@ -126,6 +114,197 @@ impl BlockFactor {
             row_ptr.push(rows.len());
             below[j] = Vec::new();
         }
+        Ok(Self {
+            block_of,
+            dims,
+            starts,
+            row_ptr,
+            rows,
+        })
+    }
+
+    /// Each panel's width and height (its width and the rows of the blocks below it).
+    fn shapes(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        (0..self.dims.len()).map(|j| {
+            let below = self.rows[self.row_ptr[j]..self.row_ptr[j + 1]]
+                .iter()
+                .fold(0usize, |sum, &i| sum.saturating_add(self.dims[i]));
+            (self.dims[j], self.dims[j].saturating_add(below))
+        })
+    }
+
+    /// The number of values of L, each panel's height times its width (the upper parts of
+    /// the diagonal blocks included; saturating), as [`BlockFactor::len`] would have.
+    pub(super) fn len(&self) -> usize {
+        self.shapes().fold(0usize, |sum, (d, h)| {
+            sum.saturating_add(d.saturating_mul(h))
+        })
+    }
+
+    /// The factorisation's work per value of L: Σ height² × width over the panels, over
+    /// their values (a panel's height is about the number of its updates).
+    pub(super) fn density(&self) -> f64 {
+        let flops: f64 = self
+            .shapes()
+            .map(|(d, h)| (h as f64) * (h as f64) * d as f64)
+            .sum();
+        flops / self.len().max(1) as f64
+    }
+}
+
+/// For the block permutation `perm` (`perm[new] = old block`) of H's tiling blocks: the
+/// elimination position of each scalar column's block, and the blocks' dimensions in
+/// elimination order.
+fn permuted_blocks(
+    h: &SparseSystem,
+    perm: &[usize],
+) -> Result<(Vec<usize>, Vec<usize>), LinearSolverError> {
+    let offs = &h.block_offsets;
+    let nb = perm.len();
+    if offs.len() != nb + 1 {
+        return Err(LinearSolverError::Invalid(format!(
+            "the block permutation has {nb} entries for {} blocks",
+            offs.len().saturating_sub(1)
+        )));
+    }
+    let mut inv = vec![NONE; nb];
+    for (new, &old) in perm.iter().enumerate() {
+        if old >= nb || inv[old] != NONE {
+            return Err(LinearSolverError::Invalid(format!(
+                "the block permutation is not one of 0..{nb}"
+            )));
+        }
+        inv[old] = new;
+    }
+    let mut block_of = vec![0usize; h.n];
+    for (b, w) in offs.windows(2).enumerate() {
+        block_of[w[0]..w[1]].fill(inv[b]);
+    }
+    let dims = perm.iter().map(|&b| offs[b + 1] - offs[b]).collect();
+    Ok((block_of, dims))
+}
+
+/// Whether H's variable blocks tile it, each at least one column.
+fn blocks_tile(h: &SparseSystem) -> bool {
+    let offsets = &h.block_offsets;
+    offsets.first() == Some(&0)
+        && offsets.last() == Some(&h.n)
+        && offsets.windows(2).all(|w| w[0] < w[1])
+}
+
+/// The lower pattern of the graph of H's variable blocks (compressed columns, the diagonal
+/// included), or `None` when every block is a single column (or the blocks do not tile H,
+/// which callers building H by hand may leave so).
+pub(super) fn block_pattern(h: &SparseSystem) -> Option<(Vec<usize>, Vec<usize>)> {
+    let offsets = &h.block_offsets;
+    let blocks = offsets.len().saturating_sub(1);
+    if !blocks_tile(h) || blocks == h.n {
+        return None;
+    }
+    let mut block_of = vec![0usize; h.n];
+    for (b, w) in offsets.windows(2).enumerate() {
+        block_of[w[0]..w[1]].fill(b);
+    }
+    // The blocks that any column of block column b reaches.
+    let (mut col_ptr, mut row_idx) = (Vec::with_capacity(blocks + 1), Vec::new());
+    col_ptr.push(0usize);
+    let mut seen = vec![usize::MAX; blocks];
+    for (b, w) in offsets.windows(2).enumerate() {
+        let start = row_idx.len();
+        for j in w[0]..w[1] {
+            for &i in &h.row_idx[h.col_ptr[j]..h.col_ptr[j + 1]] {
+                let bi = block_of[i];
+                if seen[bi] != b {
+                    seen[bi] = b;
+                    row_idx.push(bi);
+                }
+            }
+        }
+        row_idx[start..].sort_unstable();
+        col_ptr.push(row_idx.len());
+    }
+    Some((col_ptr, row_idx))
+}
+
+/// The number of values of the block factor for the block permutation `perm` (`perm[new]
+/// = old block`) of the block graph whose lower pattern (compressed columns, old numbering)
+/// is `col_ptr`, `row_idx`, the blocks `dims` wide: [`Panels::len`], counted without the
+/// panels' row lists. The blocks of row j of L are the row subtree of j in the elimination
+/// tree, which the walks up the tree from the blocks of H's row j reach (Liu 1990, §3), so
+/// each block of L costs one step and no list is built or sorted.
+pub(super) fn factor_len(
+    col_ptr: &[usize],
+    row_idx: &[usize],
+    perm: &[usize],
+    dims: &[usize],
+) -> usize {
+    let nb = perm.len();
+    let mut inv = vec![0usize; nb];
+    for (new, &old) in perm.iter().enumerate() {
+        inv[old] = new;
+    }
+    let inv = &inv;
+    // The pattern's blocks above the diagonal of P H Pᵀ, by column (a counting sort).
+    let above = || {
+        (0..nb).flat_map(move |b| {
+            row_idx[col_ptr[b]..col_ptr[b + 1]]
+                .iter()
+                .map(move |&i| (inv[i], inv[b]))
+                .filter(|(i, j)| i != j)
+                .map(|(i, j)| (i.min(j), i.max(j)))
+        })
+    };
+    let mut ptr = vec![0usize; nb + 1];
+    for (_, col) in above() {
+        ptr[col + 1] += 1;
+    }
+    for b in 0..nb {
+        ptr[b + 1] += ptr[b];
+    }
+    let mut next = ptr.clone();
+    let mut rows = vec![0usize; ptr[nb]];
+    for (row, col) in above() {
+        rows[next[col]] = row;
+        next[col] += 1;
+    }
+    let (mut parent, mut visited) = (vec![NONE; nb], vec![NONE; nb]);
+    let mut len = 0usize;
+    for j in 0..nb {
+        let dj = dims[perm[j]];
+        visited[j] = j;
+        len = len.saturating_add(dj * dj);
+        for &start in &rows[ptr[j]..ptr[j + 1]] {
+            let mut i = start;
+            while visited[i] != j {
+                visited[i] = j;
+                len = len.saturating_add(dims[perm[i]] * dj);
+                if parent[i] == NONE {
+                    parent[i] = j;
+                }
+                i = parent[i];
+            }
+        }
+    }
+    len
+}
+
+impl BlockFactor {
+    /// The factor of H's pattern with the symbolic structure `panels` ([`Panels::new`]).
+    pub(super) fn analyze(h: &SparseSystem, panels: Panels) -> Result<Self, LinearSolverError> {
+        let Panels {
+            block_of,
+            dims,
+            starts,
+            row_ptr,
+            rows,
+        } = panels;
+        let nb = dims.len();
+        let permuted: Vec<usize> = std::iter::once(0)
+            .chain(dims.iter().scan(0, |end, &d| {
+                *end += d;
+                Some(*end)
+            }))
+            .collect();
         let mut offsets = Vec::with_capacity(rows.len());
         let (mut heights, mut val_ptr) = (Vec::with_capacity(nb), Vec::with_capacity(nb + 1));
         val_ptr.push(0usize);
@@ -209,18 +388,6 @@ impl BlockFactor {
             self.offsets[self.row_ptr[bc] + k]
         };
         self.val_ptr[bc] + c * self.heights[bc] + offset + a
-    }
-
-    /// The factorisation's work per value of L: Σ height² × width over the panels, over
-    /// their values (a panel's height is about the number of its updates).
-    pub(super) fn density(&self) -> f64 {
-        let flops: f64 = self
-            .heights
-            .iter()
-            .zip(&self.dims)
-            .map(|(&h, &d)| (h * h * d) as f64)
-            .sum();
-        flops / self.values.len().max(1) as f64
     }
 
     /// The number of values of L (the panels' upper parts of the diagonal blocks included).
@@ -315,6 +482,25 @@ impl BlockFactor {
         let (front, back) = self.values.split_at_mut(bj);
         let lk = &front[bk..bk + hk * dk];
         let lj = &mut back[..hj * dj];
+        if D > 0 {
+            // Uniform blocks: L[j, k] is read once, and each block of k is copied to a local
+            // array, so that the block product runs on registers without a bounds check per
+            // entry. The arithmetic is the loop's below, in the same order.
+            let f = block::<D>(lk, hk, top);
+            for t in at..self.row_ptr[k + 1] {
+                let (off, dest) = (self.offsets[t], rel[self.rows[t]]);
+                let b = block::<D>(lk, hk, off);
+                for c in 0..D {
+                    let column = &mut lj[c * hj + dest..c * hj + dest + D];
+                    for (bs, fs) in b.iter().zip(&f) {
+                        for (v, l) in column.iter_mut().zip(bs) {
+                            *v -= l * fs[c];
+                        }
+                    }
+                }
+            }
+            return;
+        }
         for t in at..self.row_ptr[k + 1] {
             let (i, off) = (self.rows[t], self.offsets[t]);
             let (di, dest) = (dim::<D>(&self.dims, i), rel[i]);
@@ -385,6 +571,18 @@ impl BlockFactor {
             for t in self.row_ptr[j]..self.row_ptr[j + 1] {
                 let (i, off) = (self.rows[t], self.offsets[t]);
                 let base = at[i] - at[j + 1];
+                if D > 0 {
+                    // As below, on a local copy of the block (see `update`).
+                    let b = block::<D>(l, hj, off);
+                    for (a, r) in rest[base..base + D].iter_mut().enumerate() {
+                        let mut sum = 0.0;
+                        for (bc, y) in b.iter().zip(&yj[..D]) {
+                            sum += bc[a] * y;
+                        }
+                        *r -= sum;
+                    }
+                    continue;
+                }
                 for a in 0..dim::<D>(&self.dims, i) {
                     let mut sum = 0.0;
                     for c in 0..dj {
@@ -406,6 +604,18 @@ impl BlockFactor {
             for t in self.row_ptr[j]..self.row_ptr[j + 1] {
                 let (i, off) = (self.rows[t], self.offsets[t]);
                 let base = at[i] - at[j + 1];
+                if D > 0 {
+                    let b = block::<D>(l, hj, off);
+                    let r = &rest[base..base + D];
+                    for (bc, y) in b.iter().zip(yj.iter_mut()) {
+                        let mut sum = 0.0;
+                        for (l, r) in bc.iter().zip(r) {
+                            sum += l * r;
+                        }
+                        *y -= sum;
+                    }
+                    continue;
+                }
                 for (c, y) in yj.iter_mut().enumerate().take(dj) {
                     let mut sum = 0.0;
                     for a in 0..dim::<D>(&self.dims, i) {
@@ -423,6 +633,16 @@ impl BlockFactor {
             }
         }
     }
+}
+
+/// The D × D block of the column-major `panel` (`height` rows) at row `row`, by columns.
+#[inline(always)]
+fn block<const D: usize>(panel: &[f64], height: usize, row: usize) -> [[f64; D]; D] {
+    let mut b = [[0.0; D]; D];
+    for (c, column) in b.iter_mut().enumerate() {
+        column.copy_from_slice(&panel[c * height + row..c * height + row + D]);
+    }
+    b
 }
 
 /// The dimension of block b: `D`, when every block has it, or its own (`D` = 0).
@@ -545,7 +765,10 @@ pub(super) mod tests {
             let (a, h) = system(dims, 30, seed);
             let n = h.n;
             let damping: Vec<f64> = (0..n).map(|i| 0.1 * (i % 3) as f64).collect();
-            let mut f = BlockFactor::analyze(&h, &shuffled(dims.len(), seed)).unwrap();
+            let perm = shuffled(dims.len(), seed);
+            let mut f = BlockFactor::analyze(&h, Panels::new(&h, &perm).unwrap()).unwrap();
+            let (col_ptr, row_idx) = block_pattern(&h).unwrap();
+            assert_eq!(factor_len(&col_ptr, &row_idx, &perm, dims), f.len());
             f.factorize(&h, &damping).unwrap();
             let mut rhs: Vec<f64> = (0..2 * n).map(|i| (i as f64 * 0.37).sin()).collect();
             let b = DMatrix::from_column_slice(n, 2, &rhs);
@@ -564,7 +787,8 @@ pub(super) mod tests {
         // Column 22 (block 7, its second column) gets a negative diagonal far beyond what
         // its couplings could make up; every other pivot stays positive.
         h.values[h.diag[22]] = -1e6;
-        let mut f = BlockFactor::analyze(&h, &shuffled(dims.len(), 5)).unwrap();
+        let mut f =
+            BlockFactor::analyze(&h, Panels::new(&h, &shuffled(dims.len(), 5)).unwrap()).unwrap();
         assert!(matches!(
             f.factorize(&h, &[]),
             Err(LinearSolverError::NotPositiveDefinite { column: 22 })

@@ -17,7 +17,7 @@ use faer::sparse::linalg::cholesky::{
 use faer::sparse::{FaerError, SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
 
-use super::block::BlockFactor;
+use super::block::{self, BlockFactor, Panels, block_pattern};
 use super::{JacobianSystem, LinearSolver, LinearSolverError, SparseSystem};
 
 /// The fill-reducing ordering of a sparse symmetric factorisation.
@@ -202,45 +202,11 @@ fn block_amd(h: &SparseSystem, perm: &[usize]) -> Vec<usize> {
         .collect()
 }
 
-/// Whether H's variable blocks tile it, each at least one column.
-fn blocks_tile(h: &SparseSystem) -> bool {
-    let offsets = &h.block_offsets;
-    offsets.first() == Some(&0)
-        && offsets.last() == Some(&h.n)
-        && offsets.windows(2).all(|w| w[0] < w[1])
-}
-
-/// AMD on the graph of H's variable blocks: `perm[new] = old block`, or `None` when every
-/// block is a single column (or the blocks do not tile H, which callers building H by hand
-/// may leave so).
-fn block_order(h: &SparseSystem) -> Result<Option<Vec<usize>>, LinearSolverError> {
-    let offsets = &h.block_offsets;
-    let blocks = offsets.len().saturating_sub(1);
-    if !blocks_tile(h) || blocks == h.n {
-        return Ok(None);
-    }
-    let mut block_of = vec![0usize; h.n];
-    for (b, w) in offsets.windows(2).enumerate() {
-        block_of[w[0]..w[1]].fill(b);
-    }
-    // The lower block pattern: the blocks that any column of block column b reaches.
-    let (mut col_ptr, mut row_idx) = (Vec::with_capacity(blocks + 1), Vec::new());
-    col_ptr.push(0usize);
-    let mut seen = vec![usize::MAX; blocks];
-    for (b, w) in offsets.windows(2).enumerate() {
-        let start = row_idx.len();
-        for j in w[0]..w[1] {
-            for &i in &h.row_idx[h.col_ptr[j]..h.col_ptr[j + 1]] {
-                let bi = block_of[i];
-                if seen[bi] != b {
-                    seen[bi] = b;
-                    row_idx.push(bi);
-                }
-            }
-        }
-        row_idx[start..].sort_unstable();
-        col_ptr.push(row_idx.len());
-    }
+/// AMD on the graph of H's variable blocks ([`block_pattern`]): `perm[new] = old block`.
+fn block_amd_order(
+    (col_ptr, row_idx): (Vec<usize>, Vec<usize>),
+) -> Result<Vec<usize>, LinearSolverError> {
+    let blocks = col_ptr.len() - 1;
     let nnz = row_idx.len();
     let pattern = SymbolicSparseColMat::new_checked(blocks, blocks, col_ptr, None, row_idx);
     let (mut perm, mut inv) = (vec![0usize; blocks], vec![0usize; blocks]);
@@ -255,7 +221,13 @@ fn block_order(h: &SparseSystem) -> Result<Option<Vec<usize>>, LinearSolverError
         MemStack::new(&mut mem),
     )
     .map_err(faer_error)?;
-    Ok(Some(perm))
+    Ok(perm)
+}
+
+/// AMD on the graph of H's variable blocks: `perm[new] = old block`, or `None` when there is
+/// no block graph ([`block_pattern`]).
+fn block_order(h: &SparseSystem) -> Result<Option<Vec<usize>>, LinearSolverError> {
+    block_pattern(h).map(block_amd_order).transpose()
 }
 
 /// The largest variable block that [`SymbolicFactor`] factorises by blocks
@@ -384,9 +356,9 @@ impl SymbolicFactor {
         if let Some(perm) = &blocks
             && use_block_factor(self.kind, h)
         {
-            let block = BlockFactor::analyze(h, perm)?;
-            if block.density() <= BLOCK_FACTOR_MAX_DENSITY {
-                self.block = Some(block);
+            let panels = Panels::new(h, perm)?;
+            if panels.density() <= BLOCK_FACTOR_MAX_DENSITY {
+                self.block = Some(BlockFactor::analyze(h, panels)?);
                 self.diag = h.diag.clone();
                 return Ok(());
             }
@@ -585,6 +557,16 @@ impl SymbolicFactor {
         Ok(())
     }
 
+    /// The number of values of the factor of `h`'s pattern with AMD on its variable blocks,
+    /// counted by blocks from the elimination tree without analysing it (no values, no
+    /// scalar ordering); `None` when the blocks are single columns or do not tile H.
+    pub(super) fn estimated_len(h: &SparseSystem) -> Option<usize> {
+        let (col_ptr, row_idx) = block_pattern(h)?;
+        let perm = block_amd_order((col_ptr.clone(), row_idx.clone())).ok()?;
+        let dims: Vec<usize> = h.block_offsets.windows(2).map(|w| w[1] - w[0]).collect();
+        Some(block::factor_len(&col_ptr, &row_idx, &perm, &dims))
+    }
+
     /// The number of values of the analysed factor L.
     pub(super) fn len(&self) -> Option<usize> {
         match &self.block {
@@ -728,6 +710,13 @@ macro_rules! sparse_direct_solver {
 
             fn factor_len(&self) -> Option<usize> {
                 self.factor.len()
+            }
+
+            fn factor_len_of(&self, h: &SparseSystem) -> Option<usize> {
+                match self.ordering {
+                    Ordering::Amd => SymbolicFactor::estimated_len(h),
+                    _ => None,
+                }
             }
 
             fn solves_again(&self) -> bool {

@@ -294,6 +294,15 @@ pub trait LinearSolver: Send {
     fn factor_len(&self) -> Option<usize> {
         None
     }
+    /// The number of values the factor of `h`'s pattern would store, counted without
+    /// analysing it, for solvers that can (the sparse Cholesky and LDLᵀ with AMD count it by
+    /// blocks). With it the optimisers analyse only the pattern they keep after leaving the
+    /// first linearisation's weak blocks out of H, rather than the full one first. `None` by
+    /// default.
+    fn factor_len_of(&self, h: &SparseSystem) -> Option<usize> {
+        let _ = h;
+        None
+    }
     /// Whether [`solve_again`](LinearSolver::solve_again) is supported. Only then do the
     /// optimisers leave weak blocks out of H's pattern (see `Options::weak_coupling`).
     fn solves_again(&self) -> bool {
