@@ -135,7 +135,7 @@ impl Panels {
 
     /// The number of values of L, each panel's height times its width (the upper parts of
     /// the diagonal blocks included; saturating), as [`BlockFactor::len`] would have.
-    pub(super) fn len(&self) -> usize {
+    fn len(&self) -> usize {
         self.shapes().fold(0usize, |sum, (d, h)| {
             sum.saturating_add(d.saturating_mul(h))
         })

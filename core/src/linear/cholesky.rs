@@ -14,7 +14,7 @@ use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky, SymbolicCholeskyRaw,
     SymmetricOrdering, factorize_symbolic_cholesky,
 };
-use faer::sparse::{FaerError, SparseColMatRef, SymbolicSparseColMat};
+use faer::sparse::{FaerError, SparseColMatRef, SymbolicSparseColMat, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
 use super::block::{self, BlockFactor, Panels, block_pattern};
@@ -203,12 +203,10 @@ fn block_amd(h: &SparseSystem, perm: &[usize]) -> Vec<usize> {
 }
 
 /// AMD on the graph of H's variable blocks ([`block_pattern`]): `perm[new] = old block`.
-fn block_amd_order(
-    (col_ptr, row_idx): (Vec<usize>, Vec<usize>),
-) -> Result<Vec<usize>, LinearSolverError> {
+fn block_amd_order(col_ptr: &[usize], row_idx: &[usize]) -> Result<Vec<usize>, LinearSolverError> {
     let blocks = col_ptr.len() - 1;
     let nnz = row_idx.len();
-    let pattern = SymbolicSparseColMat::new_checked(blocks, blocks, col_ptr, None, row_idx);
+    let pattern = SymbolicSparseColMatRef::new_checked(blocks, blocks, col_ptr, None, row_idx);
     let (mut perm, mut inv) = (vec![0usize; blocks], vec![0usize; blocks]);
     let mut mem = scratch(faer::sparse::linalg::amd::order_scratch::<usize>(
         blocks, nnz,
@@ -216,7 +214,7 @@ fn block_amd_order(
     faer::sparse::linalg::amd::order(
         &mut perm,
         &mut inv,
-        pattern.as_ref(),
+        pattern,
         Default::default(),
         MemStack::new(&mut mem),
     )
@@ -227,7 +225,9 @@ fn block_amd_order(
 /// AMD on the graph of H's variable blocks: `perm[new] = old block`, or `None` when there is
 /// no block graph ([`block_pattern`]).
 fn block_order(h: &SparseSystem) -> Result<Option<Vec<usize>>, LinearSolverError> {
-    block_pattern(h).map(block_amd_order).transpose()
+    block_pattern(h)
+        .map(|(col_ptr, row_idx)| block_amd_order(&col_ptr, &row_idx))
+        .transpose()
 }
 
 /// The largest variable block that [`SymbolicFactor`] factorises by blocks
@@ -562,7 +562,7 @@ impl SymbolicFactor {
     /// scalar ordering); `None` when the blocks are single columns or do not tile H.
     pub(super) fn estimated_len(h: &SparseSystem) -> Option<usize> {
         let (col_ptr, row_idx) = block_pattern(h)?;
-        let perm = block_amd_order((col_ptr.clone(), row_idx.clone())).ok()?;
+        let perm = block_amd_order(&col_ptr, &row_idx).ok()?;
         let dims: Vec<usize> = h.block_offsets.windows(2).map(|w| w[1] - w[0]).collect();
         Some(block::factor_len(&col_ptr, &row_idx, &perm, &dims))
     }
