@@ -1,5 +1,5 @@
 //! Residuals written once, generically over the scalar, and differentiated by forward-mode
-//! dual numbers (`num-dual`).
+//! dual numbers ([`sextant_manifolds::Jet`]).
 //!
 //! # How the dual path is made cheap, and what was measured
 //! `cargo bench -p sextant-benches --bench autodiff` prints, per factor, the autodiff and the
@@ -18,29 +18,40 @@
 //!   A residual written for `T: Real` gets this unchanged. The SE(2) product and inverse keep
 //!   dual arithmetic: they are a few bilinear products, and the rule with its 4 × 8 Jacobian
 //!   cost more (1149 → 1292 instructions on the SE(2) between factor).
-//! - **num-dual's `DualVec` is kept.** Its derivative is an `Option` (`None` for constants such
-//!   as `lit` and the measurement), so products with constants and zero Jacobian entries skip
-//!   their lanes. What remains is the lane arithmetic itself and the copies of wide dual
-//!   numbers, which a branch-free jet of the same width would share.
+//! - **A branch-free jet** ([`sextant_manifolds::Jet`], [`Dual`]): a value and an inline
+//!   array of `IN` derivative lanes. num-dual's `DualVec`, used before, stores the derivative
+//!   as an `Option` (`None` for constants), so every operation matched on two options and
+//!   copied the wide derivative through the branches. Callgrind instructions per evaluation,
+//!   autodiff with `DualVec` → with `Jet` (analytic): SE(2) between, Lie chart 1885 → 1600
+//!   (749); g2o chart 1615 → 1313 (442); SE(3) between, Lie chart 7974 → 6775 (3427); g2o
+//!   chart 5535 → 4502 (2101); range-bearing 759 → 593 (305); wheel odometry 4573 → 2704
+//!   (1068); gyroscope 7410 → 5313 (1816); Snavely 3048 → 2335 (1010). A constant's zero
+//!   lanes cost the few products that touch them; num-dual's numbers still implement
+//!   `Real` for users who write against `DualNum`.
 //! - **The lanes of the first-order rules run in the machine's widest vectors.**
-//!   `Real::push_forward` on `DualVec` is dispatched by `pulp` to code compiled for AVX2 and
-//!   FMA when the processor has them (x86-64's baseline is SSE2), builds the dual outputs in
-//!   that code, and returns constants at once when no input carries a derivative; the
-//!   rotation's rule writes its 3 × 7 Jacobian out entry by entry. Callgrind instructions per
-//!   evaluation, autodiff before → after (analytic unchanged): SE(3) between in the g2o chart
-//!   7554 → 5535 (analytic 2101), the gyroscope factor 9517 → 7410 (1819). Output-major
-//!   loops, a branch-free loop over zero-substituted inputs, writing the derivative straight
-//!   into the Jacobian slices, a second pass per variable with narrower duals (8593–11325
-//!   instructions on the gyroscope) and a first-order rule for the SO(2) product (SE(2)
-//!   between, g2o chart, 1609 → 1744) all cost more.
+//!   `Real::push_forward` is dispatched by `pulp` to code compiled for AVX2 and FMA when the
+//!   processor has them (x86-64's baseline is SSE2) and builds its outputs there, in the
+//!   caller's type (`Vector3`, ...) so that they are not copied again; it accumulates input by
+//!   input with all outputs in registers, or output by output where the outputs' lanes would
+//!   spill (more than 48). The rotation's rule writes its 3 × 7 Jacobian out entry by entry.
+//!   With `DualVec`: output-major loops throughout, a branch-free loop over zero-substituted
+//!   inputs, writing the derivative straight into the Jacobian slices, a second pass per
+//!   variable with narrower duals (8593–11325 instructions on the gyroscope against 7410)
+//!   all cost more. With `Jet`: a first-order rule for the SE(2) product (g2o chart
+//!   1313 → 1685), output-major loops for every size (SE(3), g2o chart, 4647 → 6941),
+//!   writing the outputs through a reference (4502 → 5005) and inlining the rules (Lie
+//!   chart 7167 → 7395) cost more.
+//! - **What remains** is the lane arithmetic itself: outside the first-order rules a jet
+//!   operation runs in SSE2, two lanes per instruction (an SE(2) between factor is 22
+//!   products of 6-lane jets), and a dense group Jacobian is applied to every lane, also to
+//!   lanes a variable does not touch (in a⁻¹ ∘ b half of each input's lanes are zero).
 //! - **No per-variable lanes.** [`Factor::evaluate`] is not told which variables the problem
 //!   holds constant, so every variable gets its lanes.
 
 use core::marker::PhantomData;
 
 use nalgebra::{SMatrix, SVector};
-use num_dual::DualSVec64;
-use sextant_manifolds::{Manifold, Real};
+use sextant_manifolds::{Jet, Manifold, Real};
 
 use crate::error::Error;
 use crate::factor::{Factor, short_type_name};
@@ -48,7 +59,7 @@ use crate::key::Key;
 use crate::values::{Values, Variable, downcast};
 
 /// The dual number the Jacobian of a residual over `N` tangent coordinates is taken with.
-pub type Dual<const N: usize> = DualSVec64<N>;
+pub type Dual<const N: usize> = Jet<N>;
 
 /// A tuple of variable types, `(A,)` to `(A, B, C, D, E, F)`, each a [`Manifold`] over `f64`.
 pub trait VarTuple: Clone + Send + Sync + 'static {
@@ -77,9 +88,9 @@ pub trait VarTuple: Clone + Send + Sync + 'static {
 /// and zero elsewhere.
 #[inline(always)]
 fn lane<const N: usize>(re: f64, start: usize, row: &[f64]) -> Dual<N> {
-    let mut eps = SVector::<f64, N>::zeros();
-    eps.as_mut_slice()[start..start + row.len()].copy_from_slice(row);
-    Dual::new(re, num_dual::Derivative::some(eps))
+    let mut eps = [0.0; N];
+    eps[start..start + row.len()].copy_from_slice(row);
+    Jet::new(re, eps)
 }
 
 /// The sum of `dims`, `None` if one is `None`.
@@ -301,10 +312,8 @@ impl<R: Residual<IN, OUT>, const IN: usize, const OUT: usize> AutoDiff<R, IN, OU
         let mut j = SMatrix::<f64, OUT, IN>::zeros();
         for (row, v) in out.iter().enumerate() {
             r[row] = v.re;
-            if let Some(eps) = v.eps.0.as_ref() {
-                for col in 0..IN {
-                    j[(row, col)] = eps[col];
-                }
+            for (col, e) in v.eps.iter().enumerate() {
+                j[(row, col)] = *e;
             }
         }
         (r, j)

@@ -10,6 +10,7 @@
 //! | [`So2`], [`Se2`], [`So3`], [`Se3`] | the rotation and rigid-motion groups |
 //! | `SVector<T, N>`, `DVector<T>` | Rⁿ (static: a Lie group; dynamic: a manifold) |
 //! | [`Real`] | the scalar bound generic code writes: `T: Real` |
+//! | [`Jet`] | the first-order dual number automatic differentiation runs on |
 //! | `testing` (feature `testing`) | a test kit: group axioms and Jacobians against numeric and dual differentiation |
 //!
 //! Conventions (Solà, Deray & Atchuthan 2018, "A micro Lie theory for state estimation in
@@ -26,6 +27,7 @@
 //! assert!((tau - Vector6::new(0.0, 0.1, 0.0, 0.2, 0.0, 0.0)).norm() < 1e-12);
 //! ```
 
+mod jet;
 mod lie;
 mod manifold;
 mod real;
@@ -36,6 +38,7 @@ mod so3;
 #[cfg(feature = "testing")]
 pub mod testing;
 
+pub use jet::Jet;
 pub use lie::LieGroup;
 pub use manifold::{Manifold, TangentVector};
 pub use real::{Real, lit, real_part};

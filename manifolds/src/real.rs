@@ -4,10 +4,12 @@
 use nalgebra::{Const, RealField, SMatrix};
 use num_dual::{Derivative, Dual, Dual2, Dual2Vec, Dual3, DualVec, HyperDual, HyperDualVec};
 
+use crate::jet::Jet;
+
 /// The scalar type of every manifold in sextant.
 ///
-/// It is implemented for `f64`, `f32` and for num-dual's dual numbers of fixed size over
-/// them (`Dual`, `DualVec` with a `Const` dimension, `Dual2`, `Dual2Vec`, `Dual3`,
+/// It is implemented for `f64`, `f32`, sextant's [`Jet`] and num-dual's dual numbers of fixed
+/// size over them (`Dual`, `DualVec` with a `Const` dimension, `Dual2`, `Dual2Vec`, `Dual3`,
 /// `HyperDual`, `HyperDualVec`), which implement nalgebra's [`RealField`], so one generic
 /// function serves evaluation and automatic differentiation alike. Generic user code writes
 /// the bound as
@@ -25,8 +27,9 @@ use num_dual::{Derivative, Dual, Dual2, Dual2Vec, Dual3, DualVec, HyperDual, Hyp
 /// small-angle branches below rely on.
 ///
 /// # First-order dual numbers
-/// For the first-order dual numbers over `f64` (`Dual<f64>`, `DualVec<f64, Const<N>>`, the
-/// scalar of `sextant_core::AutoDiff`) [`FIRST_ORDER`](Real::FIRST_ORDER) is true and the
+/// For the first-order dual numbers over `f64` ([`Jet`], the scalar of
+/// `sextant_core::AutoDiff`, and num-dual's `Dual<f64>` and `DualVec<f64, Const<N>>`)
+/// [`FIRST_ORDER`](Real::FIRST_ORDER) is true and the
 /// group operations whose dual arithmetic is costly (Exp, Log, quaternion products and
 /// rotations) compute their value in `f64` and the derivative parts by the chain rule through
 /// their Jacobian ([`push_forward`](Real::push_forward)), the forward-mode rule of each
@@ -41,14 +44,20 @@ pub trait Real: RealField + Copy + Send + Sync + 'static {
     /// the real parts of x): each yₒ has the value `value[o]` and the derivative
     /// Σᵢ J[o, i] ∂xᵢ. Only meaningful when [`FIRST_ORDER`](Real::FIRST_ORDER); otherwise
     /// (the default) the values without derivative.
+    ///
+    /// The outputs are returned as any `R` built from the array (`[Self; O]` itself, or
+    /// `Vector3<Self>`, ...), so that a caller's vector is built where the lanes are computed
+    /// instead of being copied there: for [`Jet`] the outputs' copy into `Vector3` cost 64
+    /// instructions per rotation (SE(3) between factor, g2o chart: 4647 → 4502 per
+    /// evaluation).
     #[inline]
-    fn push_forward<const I: usize, const O: usize>(
+    fn push_forward<const I: usize, const O: usize, R: From<[Self; O]>>(
         inputs: [&Self; I],
         value: [f64; O],
         jacobian: &SMatrix<f64, O, I>,
-    ) -> [Self; O] {
+    ) -> R {
         let _ = (inputs, jacobian);
-        value.map(lit)
+        R::from(value.map(lit))
     }
 }
 
@@ -59,14 +68,14 @@ impl Real for f32 {}
 impl Real for Dual<f64> {
     const FIRST_ORDER: bool = true;
     #[inline]
-    fn push_forward<const I: usize, const O: usize>(
+    fn push_forward<const I: usize, const O: usize, R: From<[Self; O]>>(
         inputs: [&Self; I],
         value: [f64; O],
         jacobian: &SMatrix<f64, O, I>,
-    ) -> [Self; O] {
+    ) -> R {
         let eps = SMatrix::<f64, I, 1>::from_fn(|i, _| inputs[i].eps);
         let d = jacobian * eps;
-        core::array::from_fn(|o| Dual::new(value[o], d[o]))
+        R::from(core::array::from_fn(|o| Dual::new(value[o], d[o])))
     }
 }
 
@@ -76,41 +85,101 @@ impl Real for Dual<f64> {
 impl<const N: usize> Real for DualVec<f64, Const<N>> {
     const FIRST_ORDER: bool = true;
     #[inline]
-    fn push_forward<const I: usize, const O: usize>(
+    fn push_forward<const I: usize, const O: usize, R: From<[Self; O]>>(
         inputs: [&Self; I],
         value: [f64; O],
         jacobian: &SMatrix<f64, O, I>,
-    ) -> [Self; O] {
-        let eps = inputs.map(|x| x.eps.0.as_ref());
+    ) -> R {
+        let eps = inputs.map(|x| x.eps.0.as_ref().map(|e| &e.data.0[0]));
         if eps.iter().all(Option::is_none) {
-            return value.map(|v| DualVec::new(v, Derivative::none()));
+            return R::from(value.map(|v| DualVec::new(v, Derivative::none())));
         }
         pulp::Arch::new().dispatch(Lanes {
             eps,
             value,
             jacobian,
+            _out: core::marker::PhantomData,
         })
     }
 }
 
-/// The derivative lanes of [`Real::push_forward`] on `DualVec`s, Σᵢ J[o, i] ∂xᵢ for every
-/// output o, as an operation for [`pulp::Arch::dispatch`]: compiled for the widest vectors
-/// the machine has (AVX2 and FMA where present, chosen at run time; x86-64's baseline is
-/// SSE2), so that a lane update of an N-wide derivative can take N / 4 fused multiply-adds
-/// instead of N / 2 multiplications and as many additions. The outputs are built here, so
-/// that they leave the dispatched code in one copy. Measured in `core/src/autodiff.rs`'s
-/// module docs.
-struct Lanes<'a, const I: usize, const O: usize, const N: usize> {
-    eps: [Option<&'a SMatrix<f64, N, 1>>; I],
-    value: [f64; O],
-    jacobian: &'a SMatrix<f64, O, I>,
+/// The jet's derivative is always present: every input takes part.
+impl<const N: usize> Real for Jet<N> {
+    const FIRST_ORDER: bool = true;
+    #[inline]
+    fn push_forward<const I: usize, const O: usize, R: From<[Self; O]>>(
+        inputs: [&Self; I],
+        value: [f64; O],
+        jacobian: &SMatrix<f64, O, I>,
+    ) -> R {
+        pulp::Arch::new().dispatch(Lanes {
+            eps: inputs.map(|x| Some(&x.eps)),
+            value,
+            jacobian,
+            _out: core::marker::PhantomData,
+        })
+    }
 }
 
-impl<const I: usize, const O: usize, const N: usize> pulp::WithSimd for Lanes<'_, I, O, N> {
-    type Output = [DualVec<f64, Const<N>>; O];
+/// A first-order dual number built from its value and `N` derivative lanes.
+trait FromLanes<const N: usize> {
+    /// The number of value `re` and derivative `eps`.
+    fn from_lanes(re: f64, eps: [f64; N]) -> Self;
+}
+
+impl<const N: usize> FromLanes<N> for DualVec<f64, Const<N>> {
+    #[inline(always)]
+    fn from_lanes(re: f64, eps: [f64; N]) -> Self {
+        DualVec::new(re, Derivative::some(eps.into()))
+    }
+}
+
+impl<const N: usize> FromLanes<N> for Jet<N> {
+    #[inline(always)]
+    fn from_lanes(re: f64, eps: [f64; N]) -> Self {
+        Jet::new(re, eps)
+    }
+}
+
+/// The derivative lanes of [`Real::push_forward`], Σᵢ J[o, i] ∂xᵢ for every output o, as an
+/// operation for [`pulp::Arch::dispatch`]: compiled for the widest vectors the machine has
+/// (AVX2 and FMA where present, chosen at run time; x86-64's baseline is SSE2), so that a
+/// lane update of an N-wide derivative can take N / 4 fused multiply-adds instead of N / 2
+/// multiplications and as many additions. The outputs (`D`) are built here, so that they
+/// leave the dispatched code in one copy. Measured in `core/src/autodiff.rs`'s module docs.
+struct Lanes<'a, const I: usize, const O: usize, const N: usize, D, R> {
+    /// Each input's derivative, `None` for a constant.
+    eps: [Option<&'a [f64; N]>; I],
+    value: [f64; O],
+    jacobian: &'a SMatrix<f64, O, I>,
+    _out: core::marker::PhantomData<(D, R)>,
+}
+
+impl<const I: usize, const O: usize, const N: usize, D: FromLanes<N>, R: From<[D; O]>>
+    pulp::WithSimd for Lanes<'_, I, O, N, D, R>
+{
+    type Output = R;
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) -> Self::Output {
-        let mut acc = [SMatrix::<f64, N, 1>::zeros(); O];
+        // Input-major keeps all O accumulators in registers while an input's lanes are
+        // loaded once; beyond 48 lanes of accumulators (12 of AVX2's 16 registers) they
+        // spill, and output-major, one accumulator at a time, costs less: the gyroscope
+        // factor (N = 16) 5723 → 5217 instructions per evaluation, SE(3) rows unchanged or
+        // better; the threshold at 40 took the SE(3) between factor from 4647 to 5853.
+        if O * N > 48 {
+            return R::from(core::array::from_fn(|o| {
+                let mut a = [0.0; N];
+                for (i, e) in self.eps.iter().enumerate() {
+                    let Some(e) = e else { continue };
+                    let j = self.jacobian[(o, i)];
+                    for (a, e) in a.iter_mut().zip(e.iter()) {
+                        *a += e * j;
+                    }
+                }
+                D::from_lanes(self.value[o], a)
+            }));
+        }
+        let mut acc = [[0.0; N]; O];
         for (i, e) in self.eps.iter().enumerate() {
             let Some(e) = e else { continue };
             for (o, a) in acc.iter_mut().enumerate() {
@@ -118,11 +187,15 @@ impl<const I: usize, const O: usize, const N: usize> pulp::WithSimd for Lanes<'_
                 // comparison instead of N multiply-adds.
                 let j = self.jacobian[(o, i)];
                 if j != 0.0 {
-                    *a += *e * j;
+                    for (a, e) in a.iter_mut().zip(e.iter()) {
+                        *a += e * j;
+                    }
                 }
             }
         }
-        core::array::from_fn(|o| DualVec::new(self.value[o], Derivative::some(acc[o])))
+        R::from(core::array::from_fn(|o| {
+            D::from_lanes(self.value[o], acc[o])
+        }))
     }
 }
 

@@ -101,7 +101,7 @@ impl<T: Real> Se2<T> {
         let plus = Matrix4x3::new(0.0, 0.0, -s, 0.0, 0.0, c, c, -s, 0.0, s, c, 0.0);
         let j = plus * Se2::<f64>::right_jacobian(&v);
         let t = &e.translation;
-        let [c, s, tx, ty] = T::push_forward(x, [c, s, t.x, t.y], &j);
+        let [c, s, tx, ty]: [T; 4] = T::push_forward(x, [c, s, t.x, t.y], &j);
         Se2 {
             rotation: So2::from_cos_sin_unchecked(c, s),
             translation: Vector2::new(tx, ty),
@@ -121,7 +121,7 @@ impl<T: Real> Se2<T> {
         let r2 = c * c + s * s;
         let d = Matrix3x4::new(0.0, 0.0, c, s, 0.0, 0.0, -s, c, -s / r2, c / r2, 0.0, 0.0);
         let j = Se2::<f64>::right_jacobian_inverse(&tau) * d;
-        Vector3::from(T::push_forward(x, tau.into(), &j))
+        T::push_forward(x, tau.into(), &j)
     }
 }
 

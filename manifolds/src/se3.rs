@@ -117,7 +117,7 @@ impl<T: Real> Se3<T> {
         d.fixed_view_mut::<3, 4>(3, 0)
             .copy_from(&(tangent_rows(&Vector4::new(v[0], v[1], v[2], v[3])).transpose() * 4.0));
         let j = Se3::<f64>::right_jacobian_inverse(&tau) * d;
-        Vector6::from(T::push_forward(x, tau.into(), &j))
+        T::push_forward(x, tau.into(), &j)
     }
 }
 

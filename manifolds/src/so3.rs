@@ -177,7 +177,7 @@ impl<T: Real> So3<T> {
         let p = Vector3::from(reals(x));
         let q = So3::<f64>::exp(&p).q.into_inner().coords;
         let j = tangent_rows(&q) * So3::<f64>::right_jacobian(&p);
-        Self::from_coords(T::push_forward(x, q.into(), &j))
+        Self::from_coords(T::push_forward::<_, _, [T; 4]>(x, q.into(), &j))
     }
 
     /// Log over first-order duals: the storage derivative dq moves the rotation by
@@ -188,7 +188,7 @@ impl<T: Real> So3<T> {
         let q = Vector4::from(reals(c));
         let tau = So3::<f64>::from_coords(q.into()).log();
         let j = So3::<f64>::right_jacobian_inverse(&tau) * tangent_rows(&q).transpose() * 4.0;
-        Vector3::from(T::push_forward(c, tau.into(), &j))
+        T::push_forward(c, tau.into(), &j)
     }
 
     /// The Hamilton product over first-order duals.
@@ -201,7 +201,7 @@ impl<T: Real> So3<T> {
         j.fixed_view_mut::<4, 4>(0, 0).copy_from(&ja);
         j.fixed_view_mut::<4, 4>(0, 4).copy_from(&jb);
         let x = [a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]];
-        Self::from_coords(T::push_forward(x, value.into(), &j))
+        Self::from_coords(T::push_forward::<_, _, [T; 4]>(x, value.into(), &j))
     }
 
     /// R(q) p over first-order duals, R(q) p = p + 2w u×p + 2u×(u×p) for q = (u, w) (the
@@ -243,7 +243,7 @@ impl<T: Real> So3<T> {
             _ => r[row][col - 4],
         });
         let x = [c[0], c[1], c[2], c[3], &p.x, &p.y, &p.z];
-        Vector3::from(T::push_forward(x, value, &j))
+        T::push_forward(x, value, &j)
     }
 }
 
