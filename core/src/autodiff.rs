@@ -174,8 +174,8 @@ var_tuple!(6; A 0, B 1, C 2, D 3, E 4, F 5);
 /// ```
 ///
 /// The residual is differentiated with [`Dual<IN>`] numbers, every variable seeded at once
-/// with its ⊕ Jacobian at 0 (see the [module documentation](self) for what that costs against
-/// an analytic Jacobian, `cargo bench -p sextant-benches --bench autodiff`): each scalar
+/// with its ⊕ Jacobian at 0 (what that costs against an analytic Jacobian is measured in
+/// `core/src/autodiff.rs`'s module comments, `cargo bench -p sextant-benches --bench autodiff`): each scalar
 /// operation carries an `IN`-wide derivative, except in the group primitives, which apply
 /// their own Jacobians. For the most speed-critical factors provide
 /// [`analytic`](Residual::analytic), as `sextant_factors::Between` does.

@@ -137,7 +137,7 @@ impl Marginals {
     }
 
     /// [`compatibility`](Self::compatibility) of each of `ids`, in order, the solves of up to
-    /// [`COMPATIBILITY_BATCH`] residual rows made at once (one pass over the factor for many
+    /// `COMPATIBILITY_BATCH` (384) residual rows made at once (one pass over the factor for many
     /// right-hand sides instead of one each).
     ///
     /// # Errors

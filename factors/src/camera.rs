@@ -57,7 +57,7 @@ impl Residual<12, 2> for Snavely {
 /// The Snavely residual and its Jacobians with respect to the camera (2 × 9) and the point
 /// (2 × 3), by the chain rule through P = R X + t, p = −P_xy / P_z and the distortion.
 ///
-/// The rotation term is ∂(R(ω) X)/∂ω = −R [X]× J_r(ω), with J_r the right Jacobian of SO(3)
+/// The rotation term is ∂(R(ω) X)/∂ω = −R \[X\]× J_r(ω), with J_r the right Jacobian of SO(3)
 /// (Solà, Deray & Atchuthan 2018, eqs. 143 and 67), because the camera's ω is perturbed
 /// additively.
 pub fn snavely_jacobians(
@@ -157,7 +157,7 @@ impl Factor for SnavelyFactor {
 ///
 /// (Hartley & Zisserman 2004, "Multiple View Geometry", §6.1). The Jacobian is analytic:
 /// with the pose perturbed on the right, T ⊕ τ = T Exp(τ), τ = (ρ, φ), to first order
-/// P(τ) = P − ρ − φ × P, so ∂P/∂ρ = −I, ∂P/∂φ = [P]×, and ∂P/∂X = Rᵀ.
+/// P(τ) = P − ρ − φ × P, so ∂P/∂ρ = −I, ∂P/∂φ = \[P\]×, and ∂P/∂X = Rᵀ.
 #[derive(Clone, Debug)]
 pub struct Pinhole {
     /// f_x, f_y, c_x, c_y in pixels.

@@ -156,11 +156,11 @@ fn rotation_from<const D: usize>(
 /// Absolute and relative errors of a trajectory.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrajectoryErrors {
-    /// Translational ATE [m] after alignment.
+    /// Translational ATE \[m\] after alignment.
     pub ate: Stats,
-    /// Translational RPE between consecutive poses [m].
+    /// Translational RPE between consecutive poses \[m\].
     pub rpe_translation: Stats,
-    /// Rotational RPE between consecutive poses [rad].
+    /// Rotational RPE between consecutive poses \[rad\].
     pub rpe_rotation: Stats,
     /// The alignment applied to the estimate.
     pub alignment: Similarity,

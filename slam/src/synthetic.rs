@@ -13,7 +13,7 @@ use crate::graph::{Edge, Measurement, PoseGraph, Vertex};
 pub struct ManhattanOptions {
     /// Number of poses.
     pub poses: usize,
-    /// Standard deviations of each relative measurement: x, y [m], θ [rad].
+    /// Standard deviations of each relative measurement: x, y \[m\], θ \[rad\].
     pub sigmas: [f64; 3],
     /// Probability of a loop closure to each earlier pose on the same grid cell.
     pub closure_probability: f64,
@@ -106,11 +106,11 @@ pub fn manhattan(options: &ManhattanOptions) -> (PoseGraph, Vec<Se2>) {
 pub struct CarOptions {
     /// Number of poses, one per metre driven.
     pub poses: usize,
-    /// Side of a city block [m]; the car drives on a 4 × 4 grid of blocks.
+    /// Side of a city block \[m\]; the car drives on a 4 × 4 grid of blocks.
     pub block: f64,
-    /// Odometry σ: x, y [m], θ [rad]. The heading noise is what makes the route drift.
+    /// Odometry σ: x, y \[m\], θ \[rad\]. The heading noise is what makes the route drift.
     pub sigmas: [f64; 3],
-    /// Loop-closure σ: x, y [m], θ [rad].
+    /// Loop-closure σ: x, y \[m\], θ \[rad\].
     pub loop_sigmas: [f64; 3],
     /// At most one loop closure per this many poses.
     pub loop_every: usize,
@@ -244,9 +244,9 @@ pub struct GridOptions {
     /// A fixed number keeps the graph's separators, and so the cost of a sparse
     /// factorisation, growing as in 2D; a cube (layers = side) makes them grow as N^(2/3).
     pub layers: usize,
-    /// σ of each relative translation coordinate [m].
+    /// σ of each relative translation coordinate \[m\].
     pub sigma_translation: f64,
-    /// σ of each relative rotation coordinate [rad].
+    /// σ of each relative rotation coordinate \[rad\].
     pub sigma_rotation: f64,
     /// Seed of the random numbers.
     pub seed: u64,

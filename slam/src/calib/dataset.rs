@@ -13,13 +13,13 @@
 //!
 //! | kind | columns | what |
 //! | --- | --- | --- |
-//! | `wheel-encoders` | step,dphi_left,dphi_right | wheel angle increments [rad] from pose `step` to `step`+1 |
+//! | `wheel-encoders` | step,dphi_left,dphi_right | wheel angle increments \[rad\] from pose `step` to `step`+1 |
 //! | `scan-odometry` | from,to,dx,dy,dtheta | the sensor frame's motion from pose `from` to `to` (odometry or loop closure) |
-//! | `absolute-position` | pose,x,y (2D) or pose,x,y,z (3D) | an antenna's position [m] at pose `pose` |
+//! | `absolute-position` | pose,x,y (2D) or pose,x,y,z (3D) | an antenna's position \[m\] at pose `pose` |
 //! | `gyroscope` | step,wx,wy,wz | mean turn rate [rad/s] from pose `step` to `step`+1 |
 //! | `accelerometer` | pose,fx,fy,fz | specific force [m/s²] in the body frame at pose `pose` (1..poses−1) |
 //! | `odometer` | step,v,omega | body forward velocity [m/s] and turn rate [rad/s], averaged over the step from pose `step` to `step`+1 (2D) |
-//! | `landmark-range-bearing` | pose,lx,ly,range,bearing | a known landmark's position [m] (world frame), its measured range [m] and bearing [rad] from pose `pose` (2D) |
+//! | `landmark-range-bearing` | pose,lx,ly,range,bearing | a known landmark's position \[m\] (world frame), its measured range \[m\] and bearing \[rad\] from pose `pose` (2D) |
 //!
 //! Each sensor's calibration parameters have fixed names (see [`SensorKind::parameters`]; a
 //! `landmark-range-bearing` sensor has none, so it can neither borrow a calibration nor drift);
@@ -149,7 +149,7 @@ impl<'de> Deserialize<'de> for SensorKind {
 pub struct RandomWalk {
     /// The random walk's standard deviation per √second, in each parameter's unit.
     pub sigma: f64,
-    /// The segment length [s].
+    /// The segment length \[s\].
     pub segment: f64,
 }
 
@@ -193,7 +193,7 @@ pub struct Header {
     pub scenario: String,
     /// Whether poses are in SE(3).
     pub three_d: bool,
-    /// The time between poses [s].
+    /// The time between poses \[s\].
     pub dt: f64,
     /// How many poses.
     pub poses: usize,
@@ -227,7 +227,7 @@ pub struct Row {
 pub struct TruthRow {
     /// The pose index.
     pub pose: usize,
-    /// Its time [s].
+    /// Its time \[s\].
     pub t: f64,
     /// The pose's coordinates.
     pub values: Vec<f64>,

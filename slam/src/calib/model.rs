@@ -30,7 +30,7 @@ use super::sensors::random_walk;
 pub enum Space {
     /// Rⁿ, n the block's number of parameters (1 to 4).
     Vector,
-    /// SE(2), the parameters being (x [m], y [m], θ [rad]).
+    /// SE(2), the parameters being (x \[m\], y \[m\], θ \[rad\]).
     Se2,
 }
 
@@ -52,7 +52,7 @@ pub enum Role {
     /// A 3D turn rate per step: the body angular velocity [rad/s] from pose `row.poses[0]`
     /// to the next one.
     TurnRate,
-    /// A 3D position fix [m] of pose `row.poses[0]`.
+    /// A 3D position fix \[m\] of pose `row.poses[0]`.
     Position,
 }
 
@@ -61,7 +61,7 @@ pub enum Role {
 pub struct RowContext<'a> {
     /// Whether poses are in SE(3).
     pub three_d: bool,
-    /// The time between poses [s].
+    /// The time between poses \[s\].
     pub dt: f64,
     /// The keys of the calibration variables at the row's time, one per
     /// [`SensorModel::blocks`] entry (empty for a sensor without parameters).
@@ -89,14 +89,14 @@ pub enum Trajectory<'a> {
         poses: &'a [Se2],
         /// The twist of each step.
         twists: &'a [Vector3<f64>],
-        /// The time between poses [s].
+        /// The time between poses \[s\].
         dt: f64,
     },
     /// 3D poses.
     Spatial {
         /// The poses, body to world.
         poses: &'a [Se3],
-        /// The time between poses [s].
+        /// The time between poses \[s\].
         dt: f64,
     },
 }

@@ -138,7 +138,7 @@ impl<G: LieGroup<Scalar = f64>> Odometer<G> {
 
 impl Odometer<Se2> {
     /// The measured body velocity `v` = (v_x, v_y) [m/s] and turn rate `omega` [rad/s] over the
-    /// step `dt` [s].
+    /// step `dt` \[s\].
     pub fn new(v: Vector2<f64>, omega: f64, dt: f64) -> Self {
         Self {
             rate: Vector3::new(v.x, v.y, omega),
@@ -149,7 +149,7 @@ impl Odometer<Se2> {
 
 impl Odometer<Se3> {
     /// The measured body velocity `v` [m/s] and angular velocity `omega` [rad/s] over the step
-    /// `dt` [s].
+    /// `dt` \[s\].
     pub fn new(v: Vector3<f64>, omega: Vector3<f64>, dt: f64) -> Self {
         Self {
             rate: nalgebra::Vector6::new(v.x, v.y, v.z, omega.x, omega.y, omega.z),
@@ -193,7 +193,7 @@ impl Residual<16, 6> for Odometer<Se3> {
 /// The wheel encoders of a differential-drive robot, with the wheel radii and the baseline as
 /// calibration; van Liere (2021), table 7-1.
 ///
-/// The encoders measure the wheels' angle increments (Δφ_l, Δφ_r) [rad] over the step. The
+/// The encoders measure the wheels' angle increments (Δφ_l, Δφ_r) \[rad\] over the step. The
 /// wheels roll r_l Δφ_l and r_r Δφ_r, so the body advances and turns by
 ///
 /// v Δτ = (r_l Δφ_l + r_r Δφ_r) / 2,  ω Δτ = (r_r Δφ_r − r_l Δφ_l) / b,
@@ -217,14 +217,14 @@ pub struct WheelOdometry {
 }
 
 impl WheelOdometry {
-    /// The measured angle increments of the left and right wheels over the step [rad].
+    /// The measured angle increments of the left and right wheels over the step \[rad\].
     pub fn new(dphi_left: f64, dphi_right: f64) -> Self {
         Self {
             dphi: Vector2::new(dphi_left, dphi_right),
         }
     }
 
-    /// The measured increments (Δφ_l, Δφ_r) [rad].
+    /// The measured increments (Δφ_l, Δφ_r) \[rad\].
     pub fn increments(&self) -> &Vector2<f64> {
         &self.dphi
     }
@@ -242,9 +242,9 @@ fn arc_twist<T: Real>(k: &SVector<T, 3>, dphi_left: T, dphi_right: T) -> Vector3
     )
 }
 
-/// The twist τ = (v Δτ, 0, ω Δτ) of a differential-drive step: with k = (r_l, r_r, b) [m] and
-/// the wheel angle increments [rad], v Δτ = (r_l Δφ_l + r_r Δφ_r)/2 [m] and
-/// ω Δτ = (r_r Δφ_r − r_l Δφ_l)/b [rad]. `Se2::exp` of it is the robot's motion in its own
+/// The twist τ = (v Δτ, 0, ω Δτ) of a differential-drive step: with k = (r_l, r_r, b) \[m\] and
+/// the wheel angle increments \[rad\], v Δτ = (r_l Δφ_l + r_r Δφ_r)/2 \[m\] and
+/// ω Δτ = (r_r Δφ_r − r_l Δφ_l)/b \[rad\]. `Se2::exp` of it is the robot's motion in its own
 /// frame over the step (the exact constant-curvature arc); [`WheelOdometry`] uses the same
 /// formula.
 pub fn wheel_twist(k: &SVector<f64, 3>, dphi_left: f64, dphi_right: f64) -> Vector3<f64> {
@@ -266,10 +266,10 @@ impl Residual<9, 3> for WheelOdometry {
 /// table 7-1.
 ///
 /// The gyroscope measures the body angular velocity ω_m [rad/s], taken constant over the step
-/// Δτ [s]. The true rate is ω = (1 + s)(ω_m − b), and the residual compares its rotation with
+/// Δτ \[s\]. The true rate is ω = (1 + s)(ω_m − b), and the residual compares its rotation with
 /// the poses' relative rotation:
 ///
-/// e = Log_SO(3)(Exp(ω Δτ)⁻¹ ∘ R_t⁻¹ ∘ R_{t+1}) ∈ R³ [rad].
+/// e = Log_SO(3)(Exp(ω Δτ)⁻¹ ∘ R_t⁻¹ ∘ R_{t+1}) ∈ R³ \[rad\].
 ///
 /// Only the rotations of the poses enter: their translation columns of the Jacobian are zero.
 ///
@@ -287,7 +287,7 @@ pub struct Gyroscope {
 }
 
 impl Gyroscope {
-    /// The measured angular velocity `omega` [rad/s] over the step `dt` [s].
+    /// The measured angular velocity `omega` [rad/s] over the step `dt` \[s\].
     pub fn new(omega: Vector3<f64>, dt: f64) -> Self {
         Self { omega, dt }
     }
@@ -297,7 +297,7 @@ impl Gyroscope {
         &self.omega
     }
 
-    /// The step Δτ [s].
+    /// The step Δτ \[s\].
     pub fn dt(&self) -> f64 {
         self.dt
     }
@@ -323,7 +323,7 @@ impl Residual<16, 3> for Gyroscope {
 ///
 /// The accelerometer measures the specific force f_m [m/s²] in the body frame at t. The
 /// world acceleration is the central second difference of the positions, with Δτ the uniform
-/// step [s]:
+/// step \[s\]:
 ///
 /// e = R_tᵀ((p_{t+1} − 2 p_t + p_{t−1}) / Δτ² − g) + b − f_m ∈ R³ [m/s²],
 ///
@@ -343,7 +343,7 @@ pub struct Accelerometer {
 }
 
 impl Accelerometer {
-    /// The measured specific force `f` [m/s², body frame] and the step `dt` [s] between the
+    /// The measured specific force `f` [m/s², body frame] and the step `dt` \[s\] between the
     /// three poses.
     pub fn new(f: Vector3<f64>, dt: f64) -> Self {
         Self { force: f, dt }
@@ -354,7 +354,7 @@ impl Accelerometer {
         &self.force
     }
 
-    /// The step Δτ [s].
+    /// The step Δτ \[s\].
     pub fn dt(&self) -> f64 {
         self.dt
     }
@@ -382,20 +382,20 @@ impl Residual<21, 3> for Accelerometer {
 /// A GNSS-like absolute position of an antenna mounted at the lever arm t_ℓ on the robot, with
 /// t_ℓ a variable; van Liere (2021), table 7-1.
 ///
-/// e = p_t + R_t t_ℓ − z = x_t · t_ℓ − z ∈ R² (SE(2)) or R³ (SE(3)) [m],
+/// e = p_t + R_t t_ℓ − z = x_t · t_ℓ − z ∈ R² (SE(2)) or R³ (SE(3)) \[m\],
 ///
-/// with z the measured antenna position in the world frame [m].
+/// with z the measured antenna position in the world frame \[m\].
 ///
 /// Variables, in key order:
 /// 1. x_t ∈ G, the robot pose, body to world (m, rad);
-/// 2. t_ℓ ∈ R² or R³, the antenna's position in the body frame [m].
+/// 2. t_ℓ ∈ R² or R³, the antenna's position in the body frame \[m\].
 #[derive(Clone, Debug)]
 pub struct AbsolutePosition<G: LieGroup<Scalar = f64>> {
     measured: G::Point,
 }
 
 impl<G: LieGroup<Scalar = f64>> AbsolutePosition<G> {
-    /// The measured antenna position `z` in the world frame [m].
+    /// The measured antenna position `z` in the world frame \[m\].
     pub fn new(z: G::Point) -> Self {
         Self { measured: z }
     }
@@ -447,8 +447,8 @@ pub struct LandmarkRangeBearing {
 }
 
 impl LandmarkRangeBearing {
-    /// The landmark's position `landmark` [m, world frame], the measured `range` [m] and
-    /// `bearing` [rad].
+    /// The landmark's position `landmark` [m, world frame], the measured `range` \[m\] and
+    /// `bearing` \[rad\].
     pub fn new(landmark: Vector2<f64>, range: f64, bearing: f64) -> Self {
         Self {
             landmark,
@@ -457,17 +457,17 @@ impl LandmarkRangeBearing {
         }
     }
 
-    /// The landmark's position [m].
+    /// The landmark's position \[m\].
     pub fn landmark(&self) -> &Vector2<f64> {
         &self.landmark
     }
 
-    /// The measured range [m].
+    /// The measured range \[m\].
     pub fn range(&self) -> f64 {
         self.range
     }
 
-    /// The measured bearing [rad], in (−π, π].
+    /// The measured bearing \[rad\], in (−π, π].
     pub fn bearing(&self) -> f64 {
         self.direction.y.atan2(self.direction.x)
     }

@@ -12,7 +12,7 @@
 //! [`prior_sigma`]), so a parameter the data do not observe (the baseline on a straight line,
 //! say) stays at its guess with a standard deviation near the prior's instead of making the
 //! system singular; [`ParameterEstimate::observed`] flags how much the data narrowed it.
-//! Covariances are estimated with `sextant-robust`'s [`Dce`], a diagonal covariance in
+//! Covariances are estimated with [`sextant_robust::Dce`], a diagonal covariance in
 //! whitened coordinates shared by all the rows of a sensor.
 
 use sextant_core::Optimizer as _;
@@ -131,7 +131,7 @@ pub struct ParameterEstimate {
     pub name: String,
     /// The sensor it belongs to.
     pub sensor: String,
-    /// The start time of its segment [s] (0 for a constant parameter).
+    /// The start time of its segment \[s\] (0 for a constant parameter).
     pub t: f64,
     /// The estimate (the initial guess when not estimated).
     pub estimate: f64,
@@ -168,9 +168,9 @@ pub struct Calibrated {
     pub poses: Vec<(u64, Se3)>,
     /// The solver's summary.
     pub summary: Summary,
-    /// Translational ATE RMSE [m] against the ground truth, when there is one.
+    /// Translational ATE RMSE \[m\] against the ground truth, when there is one.
     pub ate_rmse: Option<f64>,
-    /// Translational RPE RMSE [m] between consecutive poses, when there is a ground truth.
+    /// Translational RPE RMSE \[m\] between consecutive poses, when there is a ground truth.
     pub rpe_rmse: Option<f64>,
     /// Why marginals could not be computed, if they could not.
     pub marginals_error: Option<String>,

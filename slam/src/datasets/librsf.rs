@@ -19,10 +19,10 @@
 //!
 //! | type | fields | struct |
 //! | --- | --- | --- |
-//! | `odom2` | time [s], vx, vy [m/s], turn rate [rad/s], their three variances | [`Odometry2`] |
-//! | `range2` | time [s], range [m], range variance [m²], module x, module y [m], module id, and a further number the readme does not list | [`Range2`] |
-//! | `loop` | time of the first pose, time of the second pose [s], similarity in [0, 1] | [`LoopCandidate`] |
-//! | `point2` | time [s], x, y [m], 2×2 covariance row-major (zeros in these files) | [`Point2`] |
+//! | `odom2` | time \[s\], vx, vy [m/s], turn rate [rad/s], their three variances | [`Odometry2`] |
+//! | `range2` | time \[s\], range \[m\], range variance \[m²\], module x, module y \[m\], module id, and a further number the readme does not list | [`Range2`] |
+//! | `loop` | time of the first pose, time of the second pose \[s\], similarity in [0, 1] | [`LoopCandidate`] |
+//! | `point2` | time \[s\], x, y \[m\], 2×2 covariance row-major (zeros in these files) | [`Point2`] |
 //! | `angle` | three numbers, undocumented | [`Angle`] |
 //!
 //! What the readmes do not document, and how it is kept:
@@ -71,7 +71,7 @@ use crate::io::{FileError, FileErrorKind, as_text, decoded_text, finite_number, 
 pub struct Odometry2 {
     /// The 1-based line it was read from.
     pub line: usize,
-    /// Time stamp [s].
+    /// Time stamp \[s\].
     pub time: f64,
     /// Velocity along the robot's x axis [m/s].
     pub vx: f64,
@@ -92,13 +92,13 @@ pub struct Odometry2 {
 pub struct Range2 {
     /// The 1-based line it was read from.
     pub line: usize,
-    /// Time stamp [s].
+    /// Time stamp \[s\].
     pub time: f64,
-    /// The measured range (the readme's "pseudorange mean") [m].
+    /// The measured range (the readme's "pseudorange mean") \[m\].
     pub range: f64,
-    /// Its variance (the readme's "pseudorange covariance") [m²], ≥ 0.
+    /// Its variance (the readme's "pseudorange covariance") \[m²\], ≥ 0.
     pub variance: f64,
-    /// The module's position [m].
+    /// The module's position \[m\].
     pub module: Vector2<f64>,
     /// The module's id.
     pub module_id: u64,
@@ -116,9 +116,9 @@ pub struct Range2 {
 pub struct LoopCandidate {
     /// The 1-based line it was read from.
     pub line: usize,
-    /// Time stamp of the first connected pose [s].
+    /// Time stamp of the first connected pose \[s\].
     pub time: f64,
-    /// Time stamp of the second connected pose [s].
+    /// Time stamp of the second connected pose \[s\].
     pub time_ref: f64,
     /// Similarity score in [0, 1], 1 the most similar.
     pub similarity: f64,
@@ -131,11 +131,11 @@ pub struct LoopCandidate {
 pub struct Point2 {
     /// The 1-based line it was read from.
     pub line: usize,
-    /// Time stamp [s].
+    /// Time stamp \[s\].
     pub time: f64,
-    /// The position [m].
+    /// The position \[m\].
     pub position: Vector2<f64>,
-    /// The 2×2 covariance, row-major [m²]; zeros in the published ground truths. The diagonal
+    /// The 2×2 covariance, row-major \[m²\]; zeros in the published ground truths. The diagonal
     /// (variances) is ≥ 0.
     pub covariance: [f64; 4],
 }

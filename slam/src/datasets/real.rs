@@ -15,7 +15,7 @@
 //! - **Ticks to wheel angles.** `encRes` is the encoder resolution in ticks per *motor*
 //!   revolution (64) and `ngear` the gearbox ratio, motor revolutions per wheel revolution
 //!   (43.7), so one tick turns the wheel by 2π / (encRes · ngear) = 2π / 2796.8 = 2.247 mrad,
-//!   and Δφ = ticks · 2π / (encRes · ngear) [rad]. With the nominal radius (`Di` / 2 = 0.042 m)
+//!   and Δφ = ticks · 2π / (encRes · ngear) \[rad\]. With the nominal radius (`Di` / 2 = 0.042 m)
 //!   a tick is 9.44e-5 m of travel, the value the data set's README checks against the lap
 //!   length. The numbers are read from the metadata file, not hard-coded.
 //! - **Which ticks belong to which step.** The raw file logs the ticks counted in each 50 ms
@@ -41,7 +41,7 @@
 //!   the file (it ends near ±2π); SE(2) does not care.
 //! - **Poses.** One per native sample (dt = 0.05 s), or one every k samples when `dt` is k
 //!   times the native step, the ticks summed over the k samples.
-//! - **Initial guesses** r_left = `Di`[L] / 2, r_right = `Di`[R] / 2, baseline = `Li`
+//! - **Initial guesses** r_left = `Di`\[L\] / 2, r_right = `Di`\[R\] / 2, baseline = `Li`
 //!   (0.042, 0.042, 0.2 m).
 //! - **Noise.** The nominal σ of the wheel residual (forward, lateral, heading) per 50 ms step
 //!   is [`OPTIODOM_SIGMA`] = (0.5 mm, 0.5 mm, 2 mrad): about five ticks of travel and four
@@ -113,28 +113,28 @@ use crate::calib::dataset::{
 };
 use crate::io::{FileError, FileErrorKind};
 
-/// The nominal σ of the OptiOdom wheel residual (forward [m], lateral [m], heading [rad]) per
+/// The nominal σ of the OptiOdom wheel residual (forward \[m\], lateral \[m\], heading \[rad\]) per
 /// 50 ms step (see the [module docs](self)).
 pub const OPTIODOM_SIGMA: [f64; 3] = [5e-4, 5e-4, 2e-3];
 
 /// Σ_min's σ of the OptiOdom wheel residual: the tick quantisation.
 pub const OPTIODOM_MIN_SIGMA: [f64; 3] = [1e-4, 1e-4, 5e-4];
 
-/// The nominal σ of the MRCLAM odometer residual (forward [m], lateral [m], heading [rad]) per
+/// The nominal σ of the MRCLAM odometer residual (forward \[m\], lateral \[m\], heading \[rad\]) per
 /// 0.1 s step; scaled by √(dt / 0.1 s).
 pub const MRCLAM_ODOMETER_SIGMA: [f64; 3] = [3e-3, 2e-3, 1e-2];
 
 /// Σ_min's σ of the MRCLAM odometer residual per 0.1 s step; scaled like the nominal one.
 pub const MRCLAM_ODOMETER_MIN_SIGMA: [f64; 3] = [5e-4, 5e-4, 2e-3];
 
-/// The nominal σ of an MRCLAM range-bearing residual (range [m], bearing [rad]).
+/// The nominal σ of an MRCLAM range-bearing residual (range \[m\], bearing \[rad\]).
 pub const MRCLAM_LANDMARK_SIGMA: [f64; 2] = [0.15, 0.03];
 
 /// Σ_min's σ of an MRCLAM range-bearing residual.
 pub const MRCLAM_LANDMARK_MIN_SIGMA: [f64; 2] = [0.02, 0.005];
 
 /// The longest interval between two Vicon samples over which the MRCLAM ground truth is
-/// interpolated [s] (the data set's longest dropout is about 0.33 s).
+/// interpolated \[s\] (the data set's longest dropout is about 0.33 s).
 pub const MRCLAM_MAX_TRUTH_GAP: f64 = 1.0;
 
 // ---------------------------------------------------------------------------------------------
@@ -312,16 +312,16 @@ pub struct OptiodomMetadata {
     pub gear_ratio: f64,
     /// `encRes`: encoder ticks per motor revolution.
     pub ticks_per_revolution: f64,
-    /// `Li`: the nominal wheelbase [m].
+    /// `Li`: the nominal wheelbase \[m\].
     pub wheelbase: f64,
-    /// `Di`: the nominal wheel diameters (left, right) [m].
+    /// `Di`: the nominal wheel diameters (left, right) \[m\].
     pub wheel_diameters: [f64; 2],
     /// `N`: the number of runs.
     pub runs: usize,
 }
 
 impl OptiodomMetadata {
-    /// The wheel's turn per encoder tick, 2π / (`encRes` · `ngear`) [rad].
+    /// The wheel's turn per encoder tick, 2π / (`encRes` · `ngear`) \[rad\].
     pub fn radians_per_tick(&self) -> f64 {
         2.0 * PI / (self.ticks_per_revolution * self.gear_ratio)
     }
@@ -668,7 +668,7 @@ pub fn optiodom(dir: &Path, run: usize, dt: f64) -> Result<Dataset, SlamError> {
 
 /// `data` with an absolute-position sensor `name` added: the ground truth's position at pose 0
 /// and then at the first pose at least `every` seconds after the previous one, with the
-/// nominal σ `sigma` and Σ_min's σ `min_sigma` [m] on each axis, and a lever-arm guess of 0.
+/// nominal σ `sigma` and Σ_min's σ `min_sigma` \[m\] on each axis, and a lever-arm guess of 0.
 ///
 /// This is the "a little ground truth" experiment: a 2D data set whose only other sensor is
 /// wheel encoders does not observe its calibration, a few positions do.

@@ -331,14 +331,14 @@ pub struct Solved {
 /// drawn independently are not. When at least three
 /// form one consistent set, DCS and `auto` take the cheaper second start of switchable
 /// constraints' solution. The run with the lower truncated least-squares cost
-/// ([`consensus`]) wins.
+/// (`consensus`) wins.
 /// Methods that do not depend on the start (least squares, GNC) are solved once.
 ///
 /// Switchable constraints, DCS and [`RobustMethod::Auto`] (DCS with Φ = 1) go on
 /// ([`Strategy::refit`]; `auto` always does):
 ///
 /// 1. **The information's scale.** The robust edges the method keeps give the scale the
-///    information is judged by ([`variance_factor`]: 100 times the median of χ²ᵢ over its
+///    information is judged by (`variance_factor`: 100 times the median of χ²ᵢ over its
 ///    median under the stated information, at most 1). Below 1, the graph states far less
 ///    information than its noise has, the methods' parameters are too wide for it (a Parking
 ///    Garage outlier 3 m off has a χ² of about 9 against its loop closures' 10⁻⁴), and the
@@ -357,7 +357,7 @@ pub struct Solved {
 ///    information is right keeps every loop closure with probability 0.99, however many it
 ///    has.
 /// 3. **Readmission.** The edges left out are tested for compatibility with the others
-///    ([`readmitted`]); those that pass are put back and the refit runs again.
+///    (`readmitted`); those that pass are put back and the refit runs again.
 ///
 /// Each refit is kept when its truncated least-squares cost is not above the solution's it
 /// started from. Measured with the program's defaults, ATE within 0.1 m of the clean
@@ -426,7 +426,7 @@ pub fn solve(
     Ok(solved)
 }
 
-/// Below this [`test_scale`] of the method's solution ([`method_scale`]) [`solve`] solves the
+/// Below this `test_scale` of the method's solution (`method_scale`) [`solve`] solves the
 /// method again with the information divided by it: a whole second robust solve, which pays
 /// only when the method's parameters are off by orders of magnitude (Parking Garage:
 /// 1.5e-3), not for the few tenths of the other published graphs (Intel 0.69, City10000
@@ -567,7 +567,7 @@ fn variance_factor(chi2: &[(f64, usize)], kept: &[bool], robust: &BTreeSet<usize
     median.clamp(MIN_VARIANCE_FACTOR, 1.0)
 }
 
-/// The smallest variance factor [`variance_factor`] returns, so that a graph whose
+/// The smallest variance factor `variance_factor` returns, so that a graph whose
 /// measurements are exact does not make every test reject.
 pub const MIN_VARIANCE_FACTOR: f64 = 1e-6;
 
@@ -583,7 +583,7 @@ fn test_scale(s0: f64) -> f64 {
     (VARIANCE_MARGIN * s0).min(1.0)
 }
 
-/// How far [`test_scale`] keeps the refit's split above the variance factor's estimate:
+/// How far `test_scale` keeps the refit's split above the variance factor's estimate:
 /// real residuals have heavier tails than the Gaussian χ² (Parking Garage's loop closures at
 /// the optimum: 99th percentile over median 28, against 3.1 for χ² with 6 degrees of
 /// freedom), and the leverage of few loop closures lowers their χ² (the car routes above).

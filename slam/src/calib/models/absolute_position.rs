@@ -9,8 +9,8 @@ use crate::calib::dataset::Row;
 use crate::calib::model::{Role, RowContext, SensorModel, Trajectory};
 use crate::calib::sensors::AbsolutePosition;
 
-/// `absolute-position`: pose,x,y (2D) or pose,x,y,z (3D), an antenna's position [m] at pose
-/// `pose`; calibration the lever arm [m] in the body frame.
+/// `absolute-position`: pose,x,y (2D) or pose,x,y,z (3D), an antenna's position \[m\] at pose
+/// `pose`; calibration the lever arm \[m\] in the body frame.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct AbsolutePositionModel;
 

@@ -8,8 +8,8 @@ use crate::calib::dataset::Row;
 use crate::calib::model::{RowContext, SensorModel, Trajectory, only_2d};
 use crate::calib::sensors::LandmarkRangeBearing;
 
-/// `landmark-range-bearing`: pose,lx,ly,range,bearing, a known landmark's position [m]
-/// (world frame), its measured range [m] and bearing [rad] from pose `pose` (2D); no
+/// `landmark-range-bearing`: pose,lx,ly,range,bearing, a known landmark's position \[m\]
+/// (world frame), its measured range \[m\] and bearing \[rad\] from pose `pose` (2D); no
 /// calibration.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct LandmarkModel;

@@ -9,7 +9,7 @@ use crate::calib::model::{Block, RowContext, SensorModel, Space, Trajectory};
 use crate::calib::sensors::ScanOdometry;
 
 /// `scan-odometry`: from,to,dx,dy,dtheta, the sensor frame's motion from pose `from` to `to`
-/// (odometry or loop closure); calibration the extrinsic (x [m], y [m], θ [rad]) on SE(2).
+/// (odometry or loop closure); calibration the extrinsic (x \[m\], y \[m\], θ \[rad\]) on SE(2).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ScanOdometryModel;
 

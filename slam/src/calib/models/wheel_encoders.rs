@@ -8,8 +8,8 @@ use crate::calib::dataset::Row;
 use crate::calib::model::{Role, RowContext, SensorModel, Trajectory};
 use crate::calib::sensors::{WheelOdometry, wheel_twist};
 
-/// `wheel-encoders`: step,dphi_left,dphi_right, the wheel angle increments [rad] from pose
-/// `step` to `step`+1; calibration (r_left, r_right, baseline) [m].
+/// `wheel-encoders`: step,dphi_left,dphi_right, the wheel angle increments \[rad\] from pose
+/// `step` to `step`+1; calibration (r_left, r_right, baseline) \[m\].
 #[derive(Clone, Copy, Debug, Default)]
 pub struct WheelEncoderModel;
 
