@@ -41,10 +41,12 @@
 //!   1313 → 1685), output-major loops for every size (SE(3), g2o chart, 4647 → 6941),
 //!   writing the outputs through a reference (4502 → 5005) and inlining the rules (Lie
 //!   chart 7167 → 7395) cost more.
-//! - **What remains** is the lane arithmetic itself: outside the first-order rules a jet
-//!   operation runs in SSE2, two lanes per instruction (an SE(2) between factor is 22
-//!   products of 6-lane jets), and a dense group Jacobian is applied to every lane, also to
-//!   lanes a variable does not touch (in a⁻¹ ∘ b half of each input's lanes are zero).
+//! - **What remains** is the lane arithmetic itself: an SE(2) between factor is 22 products
+//!   of 6-lane jets, and a dense group Jacobian is applied to every lane, also to lanes a
+//!   variable does not touch (in a⁻¹ ∘ b half of each input's lanes are zero). Outside the
+//!   first-order rules a jet operation runs in SSE2, two lanes per instruction, but that is
+//!   not the limit: built with `-C target-cpu=native` the ratios stay within 12 % (SE(2) g2o
+//!   chart 2.63, SE(3) 2.30), the analytic side gaining as much.
 //! - **No per-variable lanes.** [`Factor::evaluate`] is not told which variables the problem
 //!   holds constant, so every variable gets its lanes.
 
@@ -175,9 +177,9 @@ var_tuple!(6; A 0, B 1, C 2, D 3, E 4, F 5);
 ///
 /// The residual is differentiated with [`Dual<IN>`] numbers, every variable seeded at once
 /// with its ⊕ Jacobian at 0 (what that costs against an analytic Jacobian is measured in
-/// `core/src/autodiff.rs`'s module comments, `cargo bench -p sextant-benches --bench autodiff`): each scalar
-/// operation carries an `IN`-wide derivative, except in the group primitives, which apply
-/// their own Jacobians. For the most speed-critical factors provide
+/// `core/src/autodiff.rs`'s module comments and by `cargo bench -p sextant-benches --bench
+/// autodiff`): each scalar operation carries an `IN`-wide derivative, except in the group
+/// primitives, which apply their own Jacobians. For the most speed-critical factors provide
 /// [`analytic`](Residual::analytic), as `sextant_factors::Between` does.
 pub trait Residual<const IN: usize, const OUT: usize>: Send + Sync + 'static {
     /// The variable types, in key order.
