@@ -417,9 +417,10 @@ impl BlockFactor {
         for (&at, &d) in self.diag_map.iter().zip(damping) {
             self.values[at] += d;
         }
-        // Literal block sizes unroll the block products (2D poses are 3 × 3).
+        // Literal block sizes unroll the block products (2D poses are 3 × 3, 3D ones 6 × 6).
         match self.uniform {
             Some(3) => self.eliminate::<3>()?,
+            Some(6) => self.eliminate::<6>()?,
             Some(2) => self.eliminate::<2>()?,
             _ => self.eliminate::<0>()?,
         }
@@ -533,6 +534,7 @@ impl BlockFactor {
         }
         match self.uniform {
             Some(3) => self.solve_with::<3>(rhs),
+            Some(6) => self.solve_with::<6>(rhs),
             Some(2) => self.solve_with::<2>(rhs),
             _ => self.solve_with::<0>(rhs),
         }
@@ -761,7 +763,13 @@ pub(super) mod tests {
     fn solves_as_a_dense_cholesky() {
         let uniform = vec![3; 40];
         let mixed: Vec<usize> = (0..40).map(|b| [3, 2, 1, 3][b % 4]).collect();
-        for (dims, seed) in [(&uniform, 1), (&mixed, 2), (&vec![2; 25], 3)] {
+        let poses_3d = vec![6; 20];
+        for (dims, seed) in [
+            (&uniform, 1),
+            (&mixed, 2),
+            (&vec![2; 25], 3),
+            (&poses_3d, 6),
+        ] {
             let (a, h) = system(dims, 30, seed);
             let n = h.n;
             let damping: Vec<f64> = (0..n).map(|i| 0.1 * (i % 3) as f64).collect();

@@ -231,24 +231,30 @@ fn block_order(h: &SparseSystem) -> Result<Option<Vec<usize>>, LinearSolverError
 }
 
 /// The largest variable block that [`SymbolicFactor`] factorises by blocks
-/// ([`BlockFactor`]) rather than with faer's kernels. With the 6 × 6 blocks of 3D pose
-/// graphs faer's supernodal factorisation was faster (parking-garage 0.084 s against
-/// 0.094 s, sphere2500 0.169 s against 0.210 s, four Gauss-Newton iterations).
-const BLOCK_FACTOR_MAX_DIM: usize = 3;
+/// ([`BlockFactor`]) rather than with faer's kernels: the 3 × 3 blocks of 2D pose graphs and
+/// the 6 × 6 blocks of 3D ones, each with literal block products.
+const BLOCK_FACTOR_MAX_DIM: usize = 6;
 
-/// The densest factor, in flops per value of L (Σ height² × width over its panels, over
-/// their values), that [`BlockFactor`] computes: past it the fill makes tall panels, where
-/// faer's supernodal kernels win (City10000, 54: 6 % slower by blocks; M3500, 23, and Intel,
-/// 17: a third faster).
-const BLOCK_FACTOR_MAX_DENSITY: f64 = 40.0;
+/// The tallest factor, as the mean height of its panels in blocks (their density, flops per
+/// value of L, over the widest block), that [`BlockFactor`] computes: past it the fill makes
+/// tall panels, where faer's supernodal kernels win. Measured with Gauss-Newton, one thread:
+/// City10000 (26.8) is 6 % slower by blocks and Sphere2500 (42.9) several times slower;
+/// M3500 (11.6) and Intel (5.8) are a third faster, parking-garage (9.0) 6 % faster.
+const BLOCK_FACTOR_MAX_HEIGHT: f64 = 13.5;
 
 /// Whether LLᵀ of `h` may go through [`BlockFactor`]: its blocks (ordered by AMD) are at
 /// most [`BLOCK_FACTOR_MAX_DIM`] wide.
 fn use_block_factor(kind: Kind, h: &SparseSystem) -> bool {
-    kind == Kind::Llt
-        && h.block_offsets
-            .windows(2)
-            .all(|w| w[1] - w[0] <= BLOCK_FACTOR_MAX_DIM)
+    kind == Kind::Llt && max_block_dim(h) <= BLOCK_FACTOR_MAX_DIM
+}
+
+/// The widest of H's variable blocks.
+fn max_block_dim(h: &SparseSystem) -> usize {
+    h.block_offsets
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .max()
+        .unwrap_or(0)
 }
 
 /// Which numeric factorisation a [`SymbolicFactor`] computes.
@@ -357,7 +363,7 @@ impl SymbolicFactor {
             && use_block_factor(self.kind, h)
         {
             let panels = Panels::new(h, perm)?;
-            if panels.density() <= BLOCK_FACTOR_MAX_DENSITY {
+            if panels.density() <= BLOCK_FACTOR_MAX_HEIGHT * max_block_dim(h) as f64 {
                 self.block = Some(BlockFactor::analyze(h, panels)?);
                 self.diag = h.diag.clone();
                 return Ok(());
@@ -896,11 +902,19 @@ mod tests {
     }
 
     #[test]
-    fn cholesky_takes_the_block_factor_for_small_blocks_only() {
+    fn cholesky_takes_the_block_factor_for_small_sparse_blocks_only() {
         use crate::linear::block::tests::system;
         use nalgebra::DVector;
-        for (dims, blocks) in [(vec![3; 30], true), (vec![6; 10], false)] {
-            let (a, h) = system(&dims, 10, 6);
+        // Pose-sized blocks with little fill go by blocks; wider blocks, or a factor whose
+        // panels are taller than BLOCK_FACTOR_MAX_HEIGHT blocks (60 blocks, nearly dense),
+        // go to faer.
+        for (dims, extra, blocks) in [
+            (vec![3; 30], 10, true),
+            (vec![6; 10], 10, true),
+            (vec![7; 10], 10, false),
+            (vec![3; 60], 900, false),
+        ] {
+            let (a, h) = system(&dims, extra, 6);
             let mut s = SparseCholesky::default();
             s.analyze(&h, None).unwrap();
             assert_eq!(s.factor.uses_blocks(), blocks, "{dims:?}");
@@ -911,7 +925,7 @@ mod tests {
             let err = (DVector::from_vec(x) - &expected).amax();
             assert!(err < 1e-10 * expected.amax(), "{dims:?}: error {err}");
             // A pattern other than the analysed one is refused, not misread.
-            let (_, other) = system(&dims, 12, 7);
+            let (_, other) = system(&dims, extra + 2, 7);
             assert!(s.factorize(&other, &[]).is_err());
         }
     }
