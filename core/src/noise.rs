@@ -95,14 +95,20 @@ fn check_matrix(m: &DMatrix<f64>, what: &'static str) -> Result<(), NoiseError> 
             cols: m.ncols(),
         });
     }
-    if !m.iter().all(|v| v.is_finite()) {
+    // On the column-major values: every edge of a pose graph comes through here.
+    let values = m.as_slice();
+    if !values.iter().all(|v| v.is_finite()) {
         return Err(NoiseError::NonFinite { what });
     }
-    let scale = m.amax().max(f64::MIN_POSITIVE);
+    let scale = values
+        .iter()
+        .fold(0.0_f64, |a, v| a.max(v.abs()))
+        .max(f64::MIN_POSITIVE);
+    let n = m.nrows();
     let mut worst = (0, 0, 0.0);
-    for c in 0..m.ncols() {
+    for c in 0..n {
         for r in 0..c {
-            let d = (m[(r, c)] - m[(c, r)]).abs();
+            let d = (values[r + c * n] - values[c + r * n]).abs();
             if d > worst.2 {
                 worst = (r, c, d);
             }
@@ -170,15 +176,15 @@ impl NoiseModel {
     pub fn from_information(information: DMatrix<f64>) -> Result<Self, NoiseError> {
         const WHAT: &str = "information";
         check_matrix(&information, WHAT)?;
-        let chol = information
-            .cholesky()
-            .ok_or(NoiseError::NotPositiveDefinite { what: WHAT })?;
-        let r = chol.l().transpose();
-        let n = r.nrows();
-        let packed = (0..n)
-            .flat_map(|i| (i..n).map(move |k| (i, k)))
-            .map(|(i, k)| r[(i, k)])
-            .collect();
+        let n = information.nrows();
+        // Row i of R = Lᵀ is column i of L from its diagonal down, so R's packed rows are
+        // L's lower columns: Ω's lower triangle, factorised in place.
+        let values = information.as_slice();
+        let mut packed = Vec::with_capacity(n * (n + 1) / 2);
+        for c in 0..n {
+            packed.extend_from_slice(&values[c * n + c..(c + 1) * n]);
+        }
+        packed_cholesky(&mut packed, n).ok_or(NoiseError::NotPositiveDefinite { what: WHAT })?;
         Ok(Self {
             kind: Kind::Full { dim: n, packed },
         })
@@ -268,6 +274,39 @@ impl NoiseModel {
     }
 }
 
+/// The Cholesky factor L (LLᵀ = A) of the n × n symmetric A, in place: `packed` holds A's
+/// lower triangle by columns (column c: rows c..n) and gets L's. `None` when a pivot is not
+/// positive. Left-looking by columns, in the order of operations of nalgebra's
+/// `Cholesky::new` (Golub & Van Loan, *Matrix Computations*, 4th ed., Algorithm 4.2.1), so
+/// the factors are the same to the bit; without its three matrices per call, which cost a
+/// pose graph's problem build a fifth of its instructions.
+fn packed_cholesky(packed: &mut [f64], n: usize) -> Option<()> {
+    // Column c starts after the n − k entries of each earlier column k.
+    let start = |c: usize| c * n - c * c.saturating_sub(1) / 2;
+    for j in 0..n {
+        let (done, rest) = packed.split_at_mut(start(j));
+        let column = rest.get_mut(..n - j)?;
+        for k in 0..j {
+            // Column k's rows j..n.
+            let lk = done.get(start(k) + j - k..start(k) + n - k)?;
+            let ljk = lk[0];
+            for (v, &l) in column.iter_mut().zip(lk) {
+                *v -= ljk * l;
+            }
+        }
+        let pivot = column[0];
+        if pivot.is_nan() || pivot <= 0.0 {
+            return None;
+        }
+        let root = pivot.sqrt();
+        column[0] = root;
+        for v in &mut column[1..] {
+            *v /= root;
+        }
+    }
+    Some(())
+}
+
 /// v ← R v for the upper-triangular R whose rows are packed (row i holds R[i, i..]). Row i
 /// reads entries ≥ i only, so a top-down pass can overwrite v in place.
 fn upper_times_dyn(packed: &[f64], v: &mut [f64]) {
@@ -299,6 +338,32 @@ fn upper_times<const M: usize>(packed: &[f64], v: &mut [f64]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_packed_cholesky_is_nalgebras_to_the_bit() {
+        for n in 1..=9 {
+            let a = DMatrix::from_fn(n, n, |i, j| ((i * 5 + j * 11 + n) as f64 * 0.37).sin());
+            let info = &a * a.transpose() + DMatrix::identity(n, n) * 0.1;
+            let l = info.clone().cholesky().unwrap().l();
+            let noise = NoiseModel::from_information(info.clone()).unwrap();
+            let Kind::Full { packed, .. } = &noise.kind else {
+                panic!("a full information is a full model");
+            };
+            let expected: Vec<f64> = (0..n)
+                .flat_map(|c| (c..n).map(move |r| (r, c)))
+                .map(|(r, c)| l[(r, c)])
+                .collect();
+            assert_eq!(packed, &expected, "n = {n}");
+            assert_eq!(noise.sqrt_information(), l.transpose());
+            // A pivot that turns non-positive at the last column is refused.
+            let mut indefinite = info.clone();
+            indefinite[(n - 1, n - 1)] -= l[(n - 1, n - 1)].powi(2) * 1.5;
+            assert!(matches!(
+                NoiseModel::from_information(indefinite),
+                Err(NoiseError::NotPositiveDefinite { .. })
+            ));
+        }
+    }
 
     #[test]
     fn unrolled_sizes_whiten_as_the_general_walk() {

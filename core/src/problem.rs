@@ -1,7 +1,7 @@
 //! [`Problem`]: variables, factors, noise models and kernels, and the questions one asks of
 //! the graph before solving it (connected components, gauge freedom).
 
-use std::collections::HashSet;
+use rustc_hash::FxHashSet;
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
@@ -58,7 +58,7 @@ pub struct Problem {
     /// Unique per problem, so an optimiser's cached structure is never reused for another.
     pub(crate) uid: u64,
     pub(crate) values: Values,
-    pub(crate) constant: HashSet<Key>,
+    pub(crate) constant: FxHashSet<Key>,
     pub(crate) factors: Vec<Option<Entry>>,
     /// Bumped whenever the sparsity structure may have changed.
     pub(crate) revision: u64,
@@ -100,7 +100,7 @@ impl Problem {
         Self {
             uid: NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
             values: Values::new(),
-            constant: HashSet::new(),
+            constant: FxHashSet::default(),
             factors: Vec::new(),
             revision: 0,
             keys: KeyAllocator::default(),
@@ -195,8 +195,7 @@ impl Problem {
         kernel: Option<Arc<dyn RobustKernel>>,
     ) -> Result<FactorId, Error> {
         let keys = factor.keys();
-        let distinct: HashSet<&Key> = keys.iter().collect();
-        if keys.is_empty() || distinct.len() != keys.len() {
+        if keys.is_empty() || has_repeats(keys) {
             return Err(Error::InvalidKeys {
                 factor: factor.name(),
                 keys: keys.to_vec(),
@@ -400,7 +399,7 @@ impl Problem {
     /// constant variable or one on no factor, which has no block.
     pub fn block_indices(&self, keys: &[Key]) -> Result<Vec<usize>, Error> {
         let structure = Structure::new(self, false)?;
-        let index: std::collections::HashMap<Key, usize> = structure
+        let index: rustc_hash::FxHashMap<Key, usize> = structure
             .keys
             .iter()
             .enumerate()
@@ -487,4 +486,15 @@ impl Problem {
         out.sort_by_key(|(keys, _)| keys[0]);
         out
     }
+}
+
+/// Whether some key appears twice: by pairs for the few keys of most factors (no
+/// allocation; a factor is added per edge), sorted beyond.
+fn has_repeats(keys: &[Key]) -> bool {
+    if keys.len() <= 16 {
+        return keys.iter().enumerate().any(|(i, k)| keys[..i].contains(k));
+    }
+    let mut sorted = keys.to_vec();
+    sorted.sort_unstable();
+    sorted.windows(2).any(|w| w[0] == w[1])
 }

@@ -2,7 +2,7 @@
 
 use core::any::Any;
 use core::fmt::Debug;
-use std::collections::HashMap;
+use rustc_hash::FxHashMap;
 
 use sextant_manifolds::{Manifold, TangentVector};
 
@@ -107,7 +107,9 @@ pub fn downcast<M: 'static>(key: Key, v: &dyn Variable) -> Result<&M, Error> {
 pub struct Values {
     keys: Vec<Key>,
     vars: Vec<Box<dyn Variable>>,
-    index: HashMap<Key, usize>,
+    /// Keys are integers: FxHash, not the DoS-resistant SipHash, which cost a pose graph's
+    /// problem build and set-up a tenth of their instructions.
+    index: FxHashMap<Key, usize>,
 }
 
 impl Values {
