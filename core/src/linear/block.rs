@@ -74,31 +74,51 @@ impl Panels {
         let offs = &h.block_offsets;
         let starts = perm.iter().map(|&b| offs[b]).collect();
 
-        // H's block pattern below the diagonal, by column of the permuted matrix.
-        let mut below: Vec<Vec<usize>> = vec![Vec::new(); nb];
+        // H's block pattern below the diagonal, by column of the permuted matrix, in
+        // compressed columns: the distinct blocks of each block column (marked with the
+        // column's block: a block's columns are consecutive), counted, then placed. Flat arrays and linked child lists, not a vector per block:
+        // a pose graph analyses thousands of blocks per solve.
+        let mut pairs: Vec<(usize, usize)> = Vec::new();
+        let mut seen = vec![NONE; nb];
         for j in 0..h.n {
+            let bj = block_of[j];
             for &i in &h.row_idx[h.col_ptr[j]..h.col_ptr[j + 1]] {
-                let (bi, bj) = (block_of[i], block_of[j]);
-                if bi != bj {
-                    below[bi.min(bj)].push(bi.max(bj));
+                let bi = block_of[i];
+                if bi != bj && seen[bi] != bj {
+                    seen[bi] = bj;
+                    pairs.push((bi.min(bj), bi.max(bj)));
                 }
             }
         }
+        let mut below_ptr = vec![0usize; nb + 1];
+        for &(lo, _) in &pairs {
+            below_ptr[lo + 1] += 1;
+        }
+        for j in 0..nb {
+            below_ptr[j + 1] += below_ptr[j];
+        }
+        let mut fill = below_ptr.clone();
+        let mut below = vec![0usize; pairs.len()];
+        for &(lo, hi) in &pairs {
+            below[fill[lo]] = hi;
+            fill[lo] += 1;
+        }
         // Each panel's rows: H's, and its children's below itself (Liu 1990).
-        let mut children: Vec<Vec<usize>> = vec![Vec::new(); nb];
+        let (mut first_child, mut next_sibling) = (vec![NONE; nb], vec![NONE; nb]);
         let mut mark = vec![NONE; nb];
         let (mut row_ptr, mut rows) = (Vec::with_capacity(nb + 1), Vec::new());
         row_ptr.push(0);
         for j in 0..nb {
             let start = rows.len();
             mark[j] = j;
-            for &i in &below[j] {
+            for &i in &below[below_ptr[j]..below_ptr[j + 1]] {
                 if mark[i] != j {
                     mark[i] = j;
                     rows.push(i);
                 }
             }
-            for &c in &children[j] {
+            let mut c = first_child[j];
+            while c != NONE {
                 for t in row_ptr[c]..row_ptr[c + 1] {
                     let i = rows[t];
                     if mark[i] != j {
@@ -106,13 +126,14 @@ impl Panels {
                         rows.push(i);
                     }
                 }
+                c = next_sibling[c];
             }
             rows[start..].sort_unstable();
             if let Some(&parent) = rows.get(start) {
-                children[parent].push(j);
+                next_sibling[j] = first_child[parent];
+                first_child[parent] = j;
             }
             row_ptr.push(rows.len());
-            below[j] = Vec::new();
         }
         Ok(Self {
             block_of,
