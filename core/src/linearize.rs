@@ -1054,6 +1054,27 @@ impl Target<'_> {
             return;
         };
         let (di, dj, oj) = (offs[bi + 1] - offs[bi], offs[bj + 1] - offs[bj], offs[bj]);
+        // A literal size for the blocks of 2D poses unrolls the loops below (for the 6 × 6
+        // blocks of 3D poses the unrolled code was slower: Parking Garage's solve +3.6 %).
+        if (di, dj) == (3, 3) {
+            self.add_block::<3>(jtj, (rs, cs), (di, dj, oj), place, base);
+        } else {
+            self.add_block::<0>(jtj, (rs, cs), (di, dj, oj), place, base);
+        }
+    }
+
+    /// [`Target::block`]'s additions, for blocks `di` × `dj` with column offset `oj` in H;
+    /// `D > 0` is both sizes as a literal.
+    #[inline(always)]
+    fn add_block<const D: usize>(
+        &mut self,
+        jtj: impl Fn(usize, usize) -> f64,
+        (rs, cs): (Slot, Slot),
+        (di, dj, oj): (usize, usize, usize),
+        place: Place,
+        base: usize,
+    ) {
+        let (di, dj) = if D > 0 { (D, D) } else { (di, dj) };
         for k in 0..dj {
             let c = cs.col() + k;
             // A diagonal block stores rows k.. of its column k; an off-diagonal one all of its
