@@ -498,3 +498,21 @@ fn has_repeats(keys: &[Key]) -> bool {
     sorted.sort_unstable();
     sorted.windows(2).any(|w| w[0] == w[1])
 }
+
+#[cfg(test)]
+mod tests {
+    use super::has_repeats;
+    use crate::Key;
+
+    #[test]
+    fn repeated_keys_are_found_in_short_and_long_lists() {
+        for n in [1, 2, 5, 16, 17, 40] {
+            let mut keys: Vec<Key> = (0..n).map(|i| Key::new('x', 3 * i as u64 + 1)).collect();
+            assert!(!has_repeats(&keys), "{n} distinct keys");
+            if n > 1 {
+                keys[n - 1] = keys[(n - 2) / 2];
+                assert!(has_repeats(&keys), "{n} keys, one twice");
+            }
+        }
+    }
+}

@@ -76,8 +76,9 @@ impl Panels {
 
         // H's block pattern below the diagonal, by column of the permuted matrix, in
         // compressed columns: the distinct blocks of each block column (marked with the
-        // column's block: a block's columns are consecutive), counted, then placed. Flat arrays and linked child lists, not a vector per block:
-        // a pose graph analyses thousands of blocks per solve.
+        // column's block: a block's columns are consecutive), counted, then placed. Flat
+        // arrays and linked child lists rather than vectors per block: a pose graph
+        // analyses thousands of blocks per solve.
         let mut pairs: Vec<(usize, usize)> = Vec::new();
         let mut seen = vec![NONE; nb];
         for j in 0..h.n {
