@@ -235,12 +235,16 @@ fn block_order(h: &SparseSystem) -> Result<Option<Vec<usize>>, LinearSolverError
 /// the 6 × 6 blocks of 3D ones, each with literal block products.
 const BLOCK_FACTOR_MAX_DIM: usize = 6;
 
-/// The tallest factor, as the mean height of its panels in blocks (their density, flops per
-/// value of L, over the widest block), that [`BlockFactor`] computes: past it the fill makes
-/// tall panels, where faer's supernodal kernels win. Measured with Gauss-Newton, one thread:
-/// City10000 (26.8) is 6 % slower by blocks and Sphere2500 (42.9) several times slower;
-/// M3500 (11.6) and Intel (5.8) are a third faster, parking-garage (9.0) 6 % faster.
-const BLOCK_FACTOR_MAX_HEIGHT: f64 = 13.5;
+/// The densest factor, in flops per value of L (Σ height² × width over its panels, over
+/// their values: about the mean panel height in scalar rows), that [`BlockFactor`]
+/// computes: past it the fill makes tall panels, where faer's supernodal kernels win.
+/// Measured on 2026-12-24, solve seconds by blocks against faer's, one thread: 3-wide blocks
+/// at 80.5 (City10000) 0.065 against 0.072 s, at 87.4 (a 2500-pose 2D grid) 0.015 against
+/// 0.016 s, at 179.6 (a 10000-pose 2D grid) 0.120 against 0.081 s; 6-wide at 53.8 (Parking
+/// Garage) 0.030 against 0.037 s, at 161 (a 500-pose 3D grid) 0.0090 against 0.0084 s, at
+/// 257.7 (Sphere2500) 0.105 against 0.071 s; the chordal start's 3-wide system of
+/// Sphere2500, at 128.8, was slower by blocks too.
+const BLOCK_FACTOR_MAX_DENSITY: f64 = 100.0;
 
 /// Whether LLᵀ of `h` may go through [`BlockFactor`]: its blocks (ordered by AMD) are at
 /// most [`BLOCK_FACTOR_MAX_DIM`] wide.
@@ -363,7 +367,7 @@ impl SymbolicFactor {
             && use_block_factor(self.kind, h)
         {
             let panels = Panels::new(h, perm)?;
-            if panels.density() <= BLOCK_FACTOR_MAX_HEIGHT * max_block_dim(h) as f64 {
+            if panels.density() <= BLOCK_FACTOR_MAX_DENSITY {
                 self.block = Some(BlockFactor::analyze(h, panels)?);
                 self.diag = h.diag.clone();
                 return Ok(());
@@ -905,14 +909,13 @@ mod tests {
     fn cholesky_takes_the_block_factor_for_small_sparse_blocks_only() {
         use crate::linear::block::tests::system;
         use nalgebra::DVector;
-        // Pose-sized blocks with little fill go by blocks; wider blocks, or a factor whose
-        // panels are taller than BLOCK_FACTOR_MAX_HEIGHT blocks (60 blocks, nearly dense),
-        // go to faer.
+        // Pose-sized blocks with little fill go by blocks; wider blocks, or a factor denser
+        // than BLOCK_FACTOR_MAX_DENSITY (80 blocks, nearly dense), go to faer.
         for (dims, extra, blocks) in [
             (vec![3; 30], 10, true),
             (vec![6; 10], 10, true),
             (vec![7; 10], 10, false),
-            (vec![3; 60], 900, false),
+            (vec![3; 80], 1600, false),
         ] {
             let (a, h) = system(&dims, extra, 6);
             let mut s = SparseCholesky::default();
