@@ -249,16 +249,10 @@ const BLOCK_FACTOR_MAX_DENSITY: f64 = 100.0;
 /// Whether LLᵀ of `h` may go through [`BlockFactor`]: its blocks (ordered by AMD) are at
 /// most [`BLOCK_FACTOR_MAX_DIM`] wide.
 fn use_block_factor(kind: Kind, h: &SparseSystem) -> bool {
-    kind == Kind::Llt && max_block_dim(h) <= BLOCK_FACTOR_MAX_DIM
-}
-
-/// The widest of H's variable blocks.
-fn max_block_dim(h: &SparseSystem) -> usize {
-    h.block_offsets
-        .windows(2)
-        .map(|w| w[1] - w[0])
-        .max()
-        .unwrap_or(0)
+    kind == Kind::Llt
+        && h.block_offsets
+            .windows(2)
+            .all(|w| w[1] - w[0] <= BLOCK_FACTOR_MAX_DIM)
 }
 
 /// Which numeric factorisation a [`SymbolicFactor`] computes.
